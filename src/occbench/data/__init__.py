@@ -1,0 +1,1 @@
+"""Datasets (synthetic, SemanticKITTI, SSCBench-KITTI-360, Occ3D-nuScenes), class tables, datamodules."""
