@@ -1,0 +1,5 @@
+defaults:
+  - model_checkpoint
+  - rich_progress_bar
+  - lr_monitor
+  - _self_

@@ -1,0 +1,4 @@
+defaults:
+  - default
+  - early_stopping
+  - _self_

@@ -1,0 +1,9 @@
+_target_: lightning.pytorch.Trainer
+accelerator: cpu
+devices: 1
+min_epochs: 1
+max_epochs: 10
+check_val_every_n_epoch: 1
+log_every_n_steps: 5
+deterministic: false
+num_sanity_val_steps: 0

@@ -1,0 +1,17 @@
+"""Errors that the entry points report as one line (cause and path or key) instead of a traceback."""
+
+
+class OccbenchError(Exception):
+    """Base of every error caused by bad input: a config value, a dataset file, a checkpoint."""
+
+
+class ConfigError(OccbenchError):
+    """A config key is missing, unknown or out of range."""
+
+
+class DataError(OccbenchError):
+    """A dataset root, file or value does not match what the loader expects."""
+
+
+class CheckpointError(OccbenchError):
+    """A checkpoint belongs to another stage or model shape, or cannot be read."""

@@ -1,0 +1,162 @@
+"""``python -m occbench.train [+exp=NAME] [key=value ...]``: fit, validate and test one experiment.
+
+The story of a run: compose the config, check it, seed everything, build the datamodule and the
+stage's LightningModule, fit, test the best checkpoint, and write ``metrics.json`` (final and best
+metrics) beside the resolved ``config.yaml``. The returned float is the monitored metric, which is
+what Hydra sweepers optimise.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import hydra
+import lightning as L
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from occbench.errors import ConfigError, OccbenchError
+from occbench.utils import atomic_write_json, atomic_write_text, config_hash, resolved_container
+
+log = logging.getLogger("occbench.train")
+
+CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+
+
+def check_config(cfg: DictConfig) -> None:
+    """Fail before any work on input that can only end badly: a missing dataset root, a bad monitor mode."""
+    root = cfg.data.get("root")
+    if root is not None and not Path(root).is_dir():
+        raise ConfigError(f"data.root={root!r}: dataset folder not found (set data.root=/path/to/dataset)")
+    if cfg.monitor_mode not in ("min", "max"):
+        raise ConfigError(f"monitor_mode={cfg.monitor_mode!r}: expected 'min' or 'max'")
+
+
+def instantiate_group(group: DictConfig | None) -> list[Any]:
+    """Instantiate every entry of a ``callbacks``/``logger`` group that has a ``_target_``."""
+    if not group:
+        return []
+    return [instantiate(node) for node in group.values() if isinstance(node, DictConfig) and "_target_" in node]
+
+
+def scalars(metrics: dict, prefix: str | None = None) -> dict[str, float]:
+    """Tensors of ``trainer.callback_metrics`` as floats, optionally only those under ``prefix/``."""
+    return {
+        key: float(value)
+        for key, value in sorted(metrics.items())
+        if prefix is None or key.startswith(f"{prefix}/")
+    }
+
+
+def resume_checkpoint(cfg: DictConfig, output_dir: Path) -> str | None:
+    """The checkpoint ``fit`` starts from: ``last.ckpt`` of this run directory when resuming, else ``ckpt_path``."""
+    if cfg.resume:
+        last = output_dir / "checkpoints" / "last.ckpt"
+        if last.is_file():
+            log.info("Resuming from <%s>", last)
+            return str(last)
+        log.info("resume=true but <%s> does not exist yet: starting fresh", last)
+    return cfg.ckpt_path
+
+
+def train(cfg: DictConfig, output_dir: str | Path) -> dict:
+    """Run one experiment and return what ``metrics.json`` holds."""
+    output_dir = Path(output_dir)
+    check_config(cfg)
+    started = time.time()
+    atomic_write_text(output_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(resolved_container(cfg))))
+
+    L.seed_everything(cfg.seed, workers=True)
+    datamodule: L.LightningDataModule = instantiate(cfg.data)
+    model: L.LightningModule = instantiate(cfg.model, info=datamodule.info, _convert_="all")
+    callbacks = instantiate_group(cfg.get("callbacks"))
+    loggers = instantiate_group(cfg.get("logger"))
+    trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    for logger in loggers:
+        logger.log_hyperparams(resolved_container(cfg))
+
+    if cfg.train:
+        trainer.fit(model, datamodule=datamodule, ckpt_path=resume_checkpoint(cfg, output_dir), weights_only=False)
+    final = scalars(trainer.callback_metrics)
+
+    checkpoint = trainer.checkpoint_callback
+    best_path = checkpoint.best_model_path if checkpoint is not None else ""
+    best = {"monitor": cfg.monitor, "value": None, "checkpoint": best_path or None}
+    if checkpoint is not None and checkpoint.best_model_score is not None:
+        best["value"] = float(checkpoint.best_model_score)
+
+    test: dict[str, float] = {}
+    if cfg.test:
+        trainer.test(model, datamodule=datamodule, ckpt_path=best_path or None, weights_only=False)
+        test = scalars(trainer.callback_metrics, "test")
+
+    result = {
+        "exp_name": cfg.exp_name,
+        "seed": cfg.seed,
+        "config_hash": config_hash(cfg),
+        "final": {k: v for k, v in final.items() if not k.startswith("test/")},
+        "best": best,
+        "test": test,
+    }
+    # metrics.json marks a finished run; it stays free of timings so identical runs give identical files.
+    atomic_write_json(output_dir / "metrics.json", result)
+    atomic_write_json(output_dir / "run_info.json", {"seconds": time.time() - started, "argv": sys.argv})
+    print_summary(result)
+    return result
+
+
+def monitored_value(result: dict) -> float | None:
+    """The number a sweeper optimises: the best monitored value, else its final value."""
+    if result["best"]["value"] is not None:
+        return result["best"]["value"]
+    return result["final"].get(result["best"]["monitor"])
+
+
+def print_summary(result: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{result['exp_name']} (seed {result['seed']}, config {result['config_hash']})")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    rows = {**{f"best {result['best']['monitor']}": result["best"]["value"]}, **result["final"], **result["test"]}
+    for key, value in rows.items():
+        if value is not None and ("iou" in key or key.startswith("best")):
+            table.add_row(key, f"{100 * value:.2f}")
+    Console().print(table)
+
+
+def report_errors(func):
+    """Turn an ``OccbenchError`` into one line on stderr and exit status 2.
+
+    Inside a multirun the error propagates instead, so that the launcher records the job as failed and
+    the sweep goes on with the other jobs.
+    """
+
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except OccbenchError as error:
+            if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
+                raise
+            print(f"occbench: error: {error}", file=sys.stderr)
+            raise SystemExit(2) from None
+
+    wrapper.__wrapped__ = func
+    return wrapper
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="train")
+@report_errors
+def main(cfg: DictConfig) -> float | None:
+    return monitored_value(train(cfg, HydraConfig.get().runtime.output_dir))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,79 @@
+"""The entry points end to end, on the tiny stage of tests/tiny_stage.py (subprocesses, as a user runs them)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+TESTS = Path(__file__).resolve().parent
+TINY = [f"hydra.searchpath=[file://{TESTS / 'conf'}]", "data=tiny", "model=tiny", "logger=csv",
+        "trainer.max_epochs=4", "exp_name=tiny", "callbacks.rich_progress_bar=null"]
+
+
+def run(module: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(TESTS), "OCCBENCH_ROOT": str(cwd), "OMP_NUM_THREADS": "1"}
+    return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("run")
+    proc = run("occbench.train", *TINY, f"hydra.run.dir={root / 'out'}", cwd=root)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return root / "out", proc
+
+
+def test_help_lists_the_config_groups(tmp_path):
+    proc = run("occbench.train", "--help", cwd=tmp_path)
+    assert proc.returncode == 0
+    for group in ("data", "model", "trainer", "logger", "callbacks", "scale", "exp", "paths"):
+        assert f"{group}:" in proc.stdout, group
+
+
+def test_unknown_experiment_fails_with_the_list_of_options(tmp_path):
+    proc = run("occbench.train", "+exp=no_such_experiment", cwd=tmp_path)
+    assert proc.returncode != 0
+    assert "Could not find 'exp/no_such_experiment'" in proc.stderr
+    assert "Available options" in proc.stderr
+
+
+def test_missing_data_root_fails_in_one_line_before_training(tmp_path):
+    proc = run("occbench.train", *TINY, "++data.root=/no/such/dataset", f"hydra.run.dir={tmp_path}", cwd=tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines()[-1] == (
+        "occbench: error: data.root='/no/such/dataset': dataset folder not found (set data.root=/path/to/dataset)")
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "checkpoints").exists()
+
+
+def test_train_writes_metrics_config_and_checkpoints(tiny_run):
+    out, proc = tiny_run
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["exp_name"] == "tiny" and metrics["best"]["monitor"] == "val/miou"
+    # The tiny task is learnable: far above the ~1/3 accuracy of guessing.
+    assert metrics["best"]["value"] > 0.6
+    assert metrics["test"]["test/miou"] > 0.6
+    assert set(metrics["final"]) >= {"val/iou", "val/miou", "train/loss"}
+    assert (out / "config.yaml").is_file() and (out / "checkpoints" / "last.ckpt").is_file()
+    assert not list(out.glob(".metrics.json*"))  # no temp file left behind
+    assert "miou" in proc.stdout  # the summary table
+
+
+def test_evaluate_reproduces_the_test_metrics_of_the_best_checkpoint(tiny_run, tmp_path):
+    out, _ = tiny_run
+    metrics = json.loads((out / "metrics.json").read_text())
+    proc = run("occbench.evaluate", f"ckpt={metrics['best']['checkpoint']}", "split=test",
+               f"hydra.run.dir={tmp_path}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    evaluated = json.loads((tmp_path / "metrics.json").read_text())
+    assert evaluated["metrics"]["test/miou"] == pytest.approx(metrics["test"]["test/miou"])
+
+
+def test_evaluate_names_a_missing_checkpoint(tmp_path):
+    proc = run("occbench.evaluate", "ckpt=/no/such.ckpt", f"hydra.run.dir={tmp_path}", cwd=tmp_path)
+    assert proc.returncode == 2
+    assert "ckpt='/no/such.ckpt': checkpoint file not found" in proc.stderr

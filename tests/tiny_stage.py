@@ -1,0 +1,95 @@
+"""A tiny stage and dataset for testing the entry points without the papers' models.
+
+Each voxel column's class is the argmax of the image's mean colour over the matching patch, so a
+1×1 convolution on pooled pixels can learn the task in a few epochs.
+"""
+
+from __future__ import annotations
+
+import lightning as L
+import torch
+import torch.nn.functional as F
+from torch.utils.data import DataLoader, Dataset
+
+from occbench.data.info import DatasetInfo
+from occbench.geometry.grid import GridSpec
+from occbench.metrics import SSCMetrics
+from occbench.stages.common import build_optimizer
+
+GRID = GridSpec((0.0, 0.0, 0.0), 1.0, (4, 4, 2))
+
+
+class TinyDataset(Dataset):
+    def __init__(self, size: int, seed: int) -> None:
+        self.size, self.seed = size, seed
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __getitem__(self, index: int) -> dict:
+        g = torch.Generator().manual_seed(self.seed * 100_003 + index)
+        img = torch.rand(1, 3, 8, 8, generator=g)
+        label = F.avg_pool2d(img[0], 2).argmax(0)  # [4,4] in {0,1,2}
+        return {"img": img, "voxel_label": label[:, :, None].expand(4, 4, 2).clone()}
+
+
+class TinyDataModule(L.LightningDataModule):
+    def __init__(self, num_train: int = 32, num_val: int = 8, batch_size: int = 4, seed: int = 0) -> None:
+        super().__init__()
+        self.splits = {"train": TinyDataset(num_train, seed), "val": TinyDataset(num_val, seed + 1),
+                       "test": TinyDataset(num_val, seed + 2)}
+        self.batch_size = batch_size
+        self.info = DatasetInfo(name="tiny", grid=GRID, class_names=["empty", "a", "b"],
+                                class_frequencies=torch.ones(3), metric="ssc", image_size=(8, 8), num_cameras=1)
+
+    def _loader(self, split: str) -> DataLoader:
+        return DataLoader(self.splits[split], batch_size=self.batch_size, shuffle=split == "train")
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train")
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val")
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test")
+
+
+class TinyStage(L.LightningModule):
+    def __init__(self, info: DatasetInfo, optim: dict) -> None:
+        super().__init__()
+        self.save_hyperparameters(ignore=["info"])
+        self.classifier = torch.nn.Conv2d(3, info.num_classes, 1)
+        self.metrics = torch.nn.ModuleDict({s: SSCMetrics(info.num_classes) for s in ("val", "test")})
+
+    def forward(self, img: torch.Tensor) -> torch.Tensor:
+        logits = self.classifier(F.avg_pool2d(img[:, 0], 2))  # [B,C,4,4]
+        return logits[..., None].expand(-1, -1, -1, -1, 2)
+
+    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+        loss = F.cross_entropy(self(batch["img"]), batch["voxel_label"])
+        self.log("train/loss", loss)
+        return loss
+
+    def _eval_step(self, batch: dict, split: str) -> None:
+        self.metrics[split].update(self(batch["img"]).argmax(1), batch["voxel_label"])
+
+    def _eval_epoch_end(self, split: str) -> None:
+        values = self.metrics[split].compute()
+        self.log_dict({f"{split}/iou": values["iou"], f"{split}/miou": values["miou"]})
+        self.metrics[split].reset()
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        self._eval_step(batch, "val")
+
+    def on_validation_epoch_end(self) -> None:
+        self._eval_epoch_end("val")
+
+    def test_step(self, batch: dict, batch_idx: int) -> None:
+        self._eval_step(batch, "test")
+
+    def on_test_epoch_end(self) -> None:
+        self._eval_epoch_end("test")
+
+    def configure_optimizers(self):
+        return build_optimizer(self.parameters(), self.hparams.optim, self.trainer.num_training_batches)
