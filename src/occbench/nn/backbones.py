@@ -1,0 +1,128 @@
+"""Image backbones: torchvision ResNet returning multi-scale stages."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import torch
+import torchvision
+from torch import nn
+
+_STAGE_CHANNELS = {18: [64, 128, 256, 512], 34: [64, 128, 256, 512], 50: [256, 512, 1024, 2048],
+                   101: [256, 512, 1024, 2048]}
+_IMAGENET_MEAN = (0.485, 0.456, 0.406)
+_IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+def _describe(keys: Sequence[str], limit: int = 10) -> str:
+    keys = sorted(keys)
+    more = f" … (+{len(keys) - limit} more)" if len(keys) > limit else ""
+    return ", ".join(keys[:limit]) + more
+
+
+class ResNetBackbone(nn.Module):
+    """torchvision ResNet returning stages C2..C5 (strides 4, 8, 16, 32) selected by ``out_indices``.
+
+    The module's parameter names are torchvision's (``conv1``, ``bn1``, ``layer1`` … ``layer4``), so a
+    torchvision state dict loads directly. The classifier (``fc``) and stages after ``max(out_indices)``
+    are dropped; their keys are ignored when loading weights.
+
+    Args:
+        depth: 18 | 34 | 50 | 101.
+        weights: ``None`` (random init), ``"imagenet"`` (torchvision's DEFAULT weights, downloaded) or a
+            path to a state dict: a torchvision ResNet state dict, or a checkpoint dict with a
+            ``state_dict`` entry (e.g. Lightning's).
+        trainable: if False, parameters are frozen and the module always stays in eval mode (BatchNorm
+            uses its running statistics).
+        out_indices: stages to return, from ``1`` (C2, stride 4) to ``4`` (C5, stride 32).
+        prefix: with a path, keep only the keys starting with this prefix and strip it
+            (e.g. ``"model.backbone."``).
+    """
+
+    def __init__(self, depth: int = 50, weights: str | Path | None = None, trainable: bool = True,
+                 out_indices: Sequence[int] = (1, 2, 3, 4), prefix: str | None = None) -> None:
+        super().__init__()
+        if depth not in _STAGE_CHANNELS:
+            raise ValueError(f"depth must be one of {sorted(_STAGE_CHANNELS)}, got {depth}")
+        out_indices = tuple(out_indices)
+        if (not out_indices or list(out_indices) != sorted(set(out_indices))
+                or not set(out_indices) <= {1, 2, 3, 4}):
+            raise ValueError(f"out_indices must be increasing values in 1..4, got {out_indices}")
+        name = f"resnet{depth}"
+        tv_weights = torchvision.models.get_model_weights(name).DEFAULT if weights == "imagenet" else None
+        net = getattr(torchvision.models, name)(weights=tv_weights)
+        self.depth = depth
+        self.out_indices = out_indices
+        self.out_channels = [_STAGE_CHANNELS[depth][i - 1] for i in out_indices]
+        self.trainable = trainable
+        self.conv1, self.bn1, self.relu, self.maxpool = net.conv1, net.bn1, net.relu, net.maxpool
+        self.num_stages = max(out_indices)
+        for i in range(1, self.num_stages + 1):
+            setattr(self, f"layer{i}", getattr(net, f"layer{i}"))
+        self.register_buffer("mean", torch.tensor(_IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(_IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        if weights is not None and weights != "imagenet":
+            self.load_weights(weights, prefix=prefix)
+        elif prefix is not None:
+            raise ValueError("prefix only applies when weights is a path")
+        if not trainable:
+            self.requires_grad_(False)
+            self.eval()
+
+    def _ignored(self, key: str) -> bool:
+        """Keys of a full torchvision ResNet that this truncated module does not hold."""
+        dropped = ("fc.",) + tuple(f"layer{i}." for i in range(self.num_stages + 1, 5))
+        return key.startswith(dropped)
+
+    def load_weights(self, path: str | Path, prefix: str | None = None) -> None:
+        """Load a state dict from ``path`` (see the class docstring for the accepted layouts).
+
+        Raises:
+            ValueError: naming the missing, unexpected or wrongly shaped keys, or when nothing matches
+                ``prefix``.
+        """
+        obj = torch.load(Path(path), map_location="cpu", weights_only=True)
+        if not isinstance(obj, Mapping):
+            raise ValueError(f"{path}: expected a state dict or a checkpoint dict, got {type(obj).__name__}")
+        state = obj["state_dict"] if isinstance(obj.get("state_dict"), Mapping) else obj
+        if prefix is not None:
+            state = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+            if not state:
+                raise ValueError(f"{path}: no keys start with prefix {prefix!r}")
+        state = {k: v for k, v in state.items() if not self._ignored(k)}
+        own = self.state_dict()
+        missing = [k for k in own if k not in state]
+        unexpected = [k for k in state if k not in own]
+        wrong_shape = [f"{k} {tuple(state[k].shape)} vs {tuple(own[k].shape)}" for k in own
+                       if k in state and state[k].shape != own[k].shape]
+        if missing or unexpected or wrong_shape:
+            checks = (("missing", missing), ("unexpected", unexpected), ("wrongly shaped", wrong_shape))
+            problems = [f"{label} keys: {_describe(keys)}" for label, keys in checks if keys]
+            raise ValueError(f"{path} does not fit ResNetBackbone(depth={self.depth}, prefix={prefix!r}): "
+                             + "; ".join(problems))
+        self.load_state_dict(state)
+
+    def train(self, mode: bool = True) -> ResNetBackbone:
+        """Switch train/eval mode; a frozen backbone (``trainable=False``) always stays in eval mode."""
+        return super().train(mode and self.trainable)
+
+    def forward(self, img: torch.Tensor) -> list[torch.Tensor]:
+        """Extract multi-scale features.
+
+        Args:
+            img: ``[B, 3, H, W]`` RGB in ``[0, 1]`` (ImageNet normalisation is applied here).
+
+        Returns:
+            One map per ``out_indices`` entry ``i``:
+            ``[B, out_channels[k], ceil(H / 2^(i+1)), ceil(W / 2^(i+1))]``.
+        """
+        if img.dim() != 4 or img.shape[1] != 3:
+            raise ValueError(f"expected img [B,3,H,W], got {tuple(img.shape)}")
+        x = self.maxpool(self.relu(self.bn1(self.conv1((img - self.mean) / self.std))))
+        outs = []
+        for i in range(1, self.num_stages + 1):
+            x = getattr(self, f"layer{i}")(x)
+            if i in self.out_indices:
+                outs.append(x)
+        return outs

@@ -1,0 +1,320 @@
+"""Deformable attention in pure PyTorch on ``F.grid_sample``: multi-scale 2-D and volumetric 3-D.
+
+Sampling locations are normalised to ``[0, 1]`` with the ``align_corners=False`` convention: location
+``(i + 0.5) / n`` is the centre of cell ``i`` of an axis with ``n`` cells, and samples outside the map read
+zeros (``padding_mode="zeros"``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from occbench.nn.blocks import sine_positional_encoding_3d
+
+
+def _check_shapes(spatial_shapes: torch.Tensor, level_start_index: torch.Tensor, num_values: int) -> list:
+    """Check ``spatial_shapes`` ``[L,2]`` (H, W) against ``level_start_index`` ``[L]`` → ``[(H, W), ...]``."""
+    if spatial_shapes.dim() != 2 or spatial_shapes.shape[1] != 2:
+        raise ValueError(f"expected spatial_shapes [L,2], got {tuple(spatial_shapes.shape)}")
+    if level_start_index.shape != (spatial_shapes.shape[0],):
+        raise ValueError(f"expected level_start_index [{spatial_shapes.shape[0]}], got "
+                         f"{tuple(level_start_index.shape)}")
+    shapes = [(int(h), int(w)) for h, w in spatial_shapes.tolist()]
+    sizes = [h * w for h, w in shapes]
+    starts = [0]
+    for s in sizes[:-1]:
+        starts.append(starts[-1] + s)
+    if level_start_index.tolist() != starts or sum(sizes) != num_values:
+        raise ValueError(f"spatial_shapes {shapes} and level_start_index {level_start_index.tolist()} do not "
+                         f"tile the {num_values} values")
+    return shapes
+
+
+def ms_deform_attn_sample(value: torch.Tensor, spatial_shapes: torch.Tensor, level_start_index: torch.Tensor,
+                          sampling_locations: torch.Tensor, attention_weights: torch.Tensor) -> torch.Tensor:
+    """Multi-scale deformable attention core: weighted bilinear samples of flattened value maps.
+
+    Args:
+        value: ``[B, S, M, Cd]``, the ``L`` levels flattened row-major and concatenated (``S = Σ H_l·W_l``),
+            ``M`` heads of ``Cd`` channels.
+        spatial_shapes: ``[L, 2]`` integer ``(H_l, W_l)``.
+        level_start_index: ``[L]`` offset of each level in ``S``.
+        sampling_locations: ``[B, Q, M, L, P, 2]`` normalised ``(x, y)`` in ``[0, 1]``.
+        attention_weights: ``[B, Q, M, L, P]`` (normally softmax-normalised over ``L·P``).
+
+    Returns:
+        ``[B, Q, M·Cd]``: ``Σ_{l,p} w · bilinear(value_l, loc)`` per head, heads concatenated.
+    """
+    if value.dim() != 4:
+        raise ValueError(f"expected value [B,S,M,Cd], got {tuple(value.shape)}")
+    batch, num_values, heads, head_dim = value.shape
+    shapes = _check_shapes(spatial_shapes, level_start_index, num_values)
+    num_levels = len(shapes)
+    if (sampling_locations.dim() != 6 or sampling_locations.shape[0] != batch
+            or sampling_locations.shape[2:4] != (heads, num_levels) or sampling_locations.shape[-1] != 2):
+        raise ValueError(f"expected sampling_locations [{batch},Q,{heads},{num_levels},P,2], got "
+                         f"{tuple(sampling_locations.shape)}")
+    if attention_weights.shape != sampling_locations.shape[:-1]:
+        raise ValueError(f"expected attention_weights {tuple(sampling_locations.shape[:-1])}, got "
+                         f"{tuple(attention_weights.shape)}")
+    num_queries, num_points = sampling_locations.shape[1], sampling_locations.shape[4]
+    # grid_sample wants [-1, 1]; with align_corners=False, -1 and 1 are the outer edges of the border pixels.
+    grids = (2 * sampling_locations - 1).transpose(1, 2).flatten(0, 1)  # [B·M, Q, L, P, 2]
+    samples = []
+    for lvl, (start, (h, w)) in enumerate(zip(level_start_index.tolist(), shapes, strict=True)):
+        v = value[:, start:start + h * w].permute(0, 2, 3, 1).reshape(batch * heads, head_dim, h, w)
+        samples.append(F.grid_sample(v, grids[:, :, lvl], mode="bilinear", padding_mode="zeros",
+                                     align_corners=False))  # [B·M, Cd, Q, P]
+    stacked = torch.stack(samples, dim=3)  # [B·M, Cd, Q, L, P]
+    weights = attention_weights.transpose(1, 2).reshape(batch * heads, 1, num_queries, num_levels, num_points)
+    out = (stacked * weights).sum(dim=(3, 4))  # [B·M, Cd, Q]
+    return out.view(batch, heads * head_dim, num_queries).transpose(1, 2)
+
+
+def _direction_init(num_heads: int, dim: int) -> torch.Tensor:
+    """One unit direction per head, scaled so its largest coordinate is ±1 → ``[M, dim]``.
+
+    2-D: Deformable-DETR's ring of evenly spaced angles. 3-D: a Fibonacci sphere (evenly spread directions).
+    """
+    idx = torch.arange(num_heads, dtype=torch.float64)
+    if dim == 2:
+        theta = idx * (2 * math.pi / num_heads)
+        dirs = torch.stack([theta.cos(), theta.sin()], dim=-1)
+    else:
+        z = 1 - 2 * (idx + 0.5) / num_heads
+        r = (1 - z**2).sqrt()
+        phi = idx * math.pi * (3 - math.sqrt(5))
+        dirs = torch.stack([r * phi.cos(), r * phi.sin(), z], dim=-1)
+    return (dirs / dirs.abs().amax(dim=-1, keepdim=True)).float()
+
+
+class MSDeformAttn2D(nn.Module):
+    """Multi-scale deformable attention (Deformable-DETR), pure PyTorch.
+
+    Each query predicts, per head, level and point, an offset (in pixels of that level) from its reference
+    point and an attention weight (softmax over levels × points).
+
+    Args:
+        embed_dim: channels ``C`` (divisible by ``num_heads``).
+        num_heads: heads ``M``.
+        num_levels: feature levels ``L``.
+        num_points: sampling points per head and level ``P``.
+    """
+
+    def __init__(self, embed_dim: int, num_heads: int = 8, num_levels: int = 4, num_points: int = 4) -> None:
+        super().__init__()
+        if embed_dim % num_heads != 0:
+            raise ValueError(f"embed_dim {embed_dim} is not divisible by num_heads {num_heads}")
+        self.embed_dim, self.num_heads = embed_dim, num_heads
+        self.num_levels, self.num_points = num_levels, num_points
+        self.sampling_offsets = nn.Linear(embed_dim, num_heads * num_levels * num_points * 2)
+        self.attention_weights = nn.Linear(embed_dim, num_heads * num_levels * num_points)
+        self.value_proj = nn.Linear(embed_dim, embed_dim)
+        self.output_proj = nn.Linear(embed_dim, embed_dim)
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """Deformable-DETR initialisation: zero offset weights, offset bias on a ring growing with the point
+        index, uniform attention, Xavier projections."""
+        nn.init.zeros_(self.sampling_offsets.weight)
+        ring = _direction_init(self.num_heads, 2)[:, None, None, :]
+        scale = torch.arange(1, self.num_points + 1, dtype=torch.float32)[None, None, :, None]
+        bias = (ring * scale).expand(-1, self.num_levels, -1, -1)
+        with torch.no_grad():
+            self.sampling_offsets.bias.copy_(bias.reshape(-1))
+        nn.init.zeros_(self.attention_weights.weight)
+        nn.init.zeros_(self.attention_weights.bias)
+        for proj in (self.value_proj, self.output_proj):
+            nn.init.xavier_uniform_(proj.weight)
+            nn.init.zeros_(proj.bias)
+
+    def forward(self, query: torch.Tensor, reference_points: torch.Tensor, value: torch.Tensor,
+                spatial_shapes: torch.Tensor, level_start_index: torch.Tensor,
+                value_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Attend from queries to the flattened multi-level value.
+
+        Args:
+            query: ``[B, Q, C]`` (positional embedding already added).
+            reference_points: ``[B, Q, L, 2]`` normalised ``(x, y)`` in ``[0, 1]`` per level.
+            value: ``[B, S, C]`` levels flattened row-major and concatenated.
+            spatial_shapes: ``[L, 2]`` integer ``(H_l, W_l)``.
+            level_start_index: ``[L]``.
+            value_mask: optional ``[B, S]`` bool, True where the value is padding (read as zero).
+
+        Returns:
+            ``[B, Q, C]``.
+        """
+        c, m, lv, p = self.embed_dim, self.num_heads, self.num_levels, self.num_points
+        if query.dim() != 3 or query.shape[-1] != c:
+            raise ValueError(f"expected query [B,Q,{c}], got {tuple(query.shape)}")
+        batch, num_queries = query.shape[:2]
+        if reference_points.shape != (batch, num_queries, lv, 2):
+            raise ValueError(f"expected reference_points [{batch},{num_queries},{lv},2], got "
+                             f"{tuple(reference_points.shape)}")
+        if value.dim() != 3 or value.shape[0] != batch or value.shape[-1] != c:
+            raise ValueError(f"expected value [{batch},S,{c}], got {tuple(value.shape)}")
+        if spatial_shapes.shape != (lv, 2):
+            raise ValueError(f"expected spatial_shapes [{lv},2], got {tuple(spatial_shapes.shape)}")
+        if value_mask is not None and value_mask.shape != value.shape[:2]:
+            raise ValueError(f"expected value_mask {tuple(value.shape[:2])}, got {tuple(value_mask.shape)}")
+        v = self.value_proj(value)
+        if value_mask is not None:
+            v = v.masked_fill(value_mask[..., None], 0.0)
+        v = v.view(batch, -1, m, c // m)
+        offsets = self.sampling_offsets(query).view(batch, num_queries, m, lv, p, 2)
+        weights = self.attention_weights(query).view(batch, num_queries, m, lv * p).softmax(-1)
+        # Offsets are in pixels of each level: normalise by (W_l, H_l) to match the (x, y) order.
+        normaliser = spatial_shapes.flip(-1).to(offsets.dtype)[:, None, :]  # [L, 1, 2]
+        locations = reference_points[:, :, None, :, None, :] + offsets / normaliser
+        out = ms_deform_attn_sample(v, spatial_shapes, level_start_index, locations,
+                                    weights.view(batch, num_queries, m, lv, p))
+        return self.output_proj(out)
+
+
+class DeformAttn3D(nn.Module):
+    """Single-level volumetric deformable attention, pure PyTorch on 5-D ``F.grid_sample`` (trilinear).
+
+    Axis mapping: the volume ``[B, C, X, Y, Z]`` is passed to ``grid_sample`` as ``[N, C, D, H, W]`` with
+    ``D = X, H = Y, W = Z``. ``grid_sample``'s grid is ordered ``(→W, →H, →D)``, so the ``(x, y, z)`` sampling
+    locations are flipped to ``(z, y, x)`` before sampling. Offsets are predicted in voxels along
+    ``(X, Y, Z)`` and normalised by ``(X, Y, Z)`` before the flip.
+
+    Args:
+        embed_dim: channels ``C`` (divisible by ``num_heads``).
+        num_heads: heads ``M``.
+        num_points: sampling points per head ``P`` (softmax over them).
+    """
+
+    def __init__(self, embed_dim: int, num_heads: int = 8, num_points: int = 4) -> None:
+        super().__init__()
+        if embed_dim % num_heads != 0:
+            raise ValueError(f"embed_dim {embed_dim} is not divisible by num_heads {num_heads}")
+        self.embed_dim, self.num_heads, self.num_points = embed_dim, num_heads, num_points
+        self.sampling_offsets = nn.Linear(embed_dim, num_heads * num_points * 3)
+        self.attention_weights = nn.Linear(embed_dim, num_heads * num_points)
+        self.value_proj = nn.Linear(embed_dim, embed_dim)
+        self.output_proj = nn.Linear(embed_dim, embed_dim)
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """Deformable-DETR-style initialisation with one 3-D direction per head (Fibonacci sphere), offsets of
+        1..P voxels along it, uniform attention, Xavier projections."""
+        nn.init.zeros_(self.sampling_offsets.weight)
+        dirs = _direction_init(self.num_heads, 3)[:, None, :]
+        scale = torch.arange(1, self.num_points + 1, dtype=torch.float32)[None, :, None]
+        with torch.no_grad():
+            self.sampling_offsets.bias.copy_((dirs * scale).reshape(-1))
+        nn.init.zeros_(self.attention_weights.weight)
+        nn.init.zeros_(self.attention_weights.bias)
+        for proj in (self.value_proj, self.output_proj):
+            nn.init.xavier_uniform_(proj.weight)
+            nn.init.zeros_(proj.bias)
+
+    def forward(self, query: torch.Tensor, reference_points: torch.Tensor, volume: torch.Tensor,
+                chunk_size: int | None = None) -> torch.Tensor:
+        """Attend from queries to a feature volume.
+
+        Args:
+            query: ``[B, N, C]`` (positional embedding already added).
+            reference_points: ``[B, N, 3]`` normalised ``(x, y, z)`` in ``[0, 1]`` along the volume's
+                ``X, Y, Z`` axes (voxel ``(i, j, k)``'s centre is ``((i+.5)/X, (j+.5)/Y, (k+.5)/Z)``).
+            volume: ``[B, C, X, Y, Z]`` values.
+            chunk_size: process at most this many queries at a time (bounds the ``[B·M, Cd, N, P]`` sample
+                buffer; ``None`` = all at once).
+
+        Returns:
+            ``[B, N, C]``.
+        """
+        c, m, p = self.embed_dim, self.num_heads, self.num_points
+        if query.dim() != 3 or query.shape[-1] != c:
+            raise ValueError(f"expected query [B,N,{c}], got {tuple(query.shape)}")
+        batch, num_queries = query.shape[:2]
+        if reference_points.shape != (batch, num_queries, 3):
+            raise ValueError(f"expected reference_points [{batch},{num_queries},3], got "
+                             f"{tuple(reference_points.shape)}")
+        if volume.dim() != 5 or volume.shape[:2] != (batch, c):
+            raise ValueError(f"expected volume [{batch},{c},X,Y,Z], got {tuple(volume.shape)}")
+        size = volume.shape[2:]
+        v = self.value_proj(volume.flatten(2).transpose(1, 2))  # [B, XYZ, C]
+        # [B·M, Cd, X, Y, Z], read by grid_sample as [N, C, D, H, W].
+        v = v.transpose(1, 2).reshape(batch * m, c // m, *size)
+        normaliser = torch.tensor(size, dtype=query.dtype, device=query.device)
+        step = num_queries if chunk_size is None else chunk_size
+        outs = []
+        for start in range(0, num_queries, step):
+            q = query[:, start:start + step]
+            n = q.shape[1]
+            offsets = self.sampling_offsets(q).view(batch, n, m, p, 3)
+            weights = self.attention_weights(q).view(batch, n, m, p).softmax(-1)
+            loc = reference_points[:, start:start + step, None, None, :] + offsets / normaliser
+            grid = (2 * loc - 1).flip(-1).transpose(1, 2).reshape(batch * m, 1, n, p, 3)
+            sampled = F.grid_sample(v, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+            w = weights.transpose(1, 2).reshape(batch * m, 1, n, p)
+            out = (sampled[:, :, 0] * w).sum(-1)  # [B·M, Cd, n]
+            outs.append(out.view(batch, c, n).transpose(1, 2))
+        return self.output_proj(torch.cat(outs, dim=1))
+
+
+class _Encoder3DLayer(nn.Module):
+    """Post-norm deformable self-attention + FFN layer (Deformable-DETR encoder layer, 3-D)."""
+
+    def __init__(self, embed_dim: int, num_heads: int, num_points: int, ffn_dim: int, dropout: float) -> None:
+        super().__init__()
+        self.attn = DeformAttn3D(embed_dim, num_heads, num_points)
+        self.norm1 = nn.LayerNorm(embed_dim)
+        self.ffn = nn.Sequential(nn.Linear(embed_dim, ffn_dim), nn.ReLU(inplace=True), nn.Dropout(dropout),
+                                 nn.Linear(ffn_dim, embed_dim))
+        self.norm2 = nn.LayerNorm(embed_dim)
+        self.dropout = nn.Dropout(dropout)
+
+    def forward(self, src: torch.Tensor, pos: torch.Tensor, ref: torch.Tensor, size: torch.Size,
+                chunk_size: int | None) -> torch.Tensor:
+        volume = src.transpose(1, 2).reshape(src.shape[0], src.shape[2], *size)
+        src = self.norm1(src + self.dropout(self.attn(src + pos, ref, volume, chunk_size)))
+        return self.norm2(src + self.dropout(self.ffn(src)))
+
+
+class DeformableEncoder3D(nn.Module):
+    """Stack of 3-D deformable self-attention layers over a feature volume.
+
+    Every voxel is a query at its own centre; the query is its feature plus a sine 3-D positional
+    encoding, the values are the layer input. Each layer is post-norm: ``x = LN(x + Attn(x + pos))``,
+    ``x = LN(x + FFN(x))``.
+
+    Args:
+        embed_dim: channels ``C``.
+        num_layers: number of layers.
+        num_heads: attention heads.
+        num_points: sampling points per head.
+        ffn_dim: FFN hidden width.
+        dropout: dropout in attention output and FFN.
+        chunk_size: queries per attention chunk (``None`` = all at once); bounds peak memory of the sampling.
+    """
+
+    def __init__(self, embed_dim: int, num_layers: int, num_heads: int = 8, num_points: int = 4,
+                 ffn_dim: int = 1024, dropout: float = 0.0, chunk_size: int | None = None) -> None:
+        super().__init__()
+        self.embed_dim = embed_dim
+        self.chunk_size = chunk_size
+        self.layers = nn.ModuleList(_Encoder3DLayer(embed_dim, num_heads, num_points, ffn_dim, dropout)
+                                    for _ in range(num_layers))
+
+    def forward(self, volume: torch.Tensor) -> torch.Tensor:
+        """Refine ``volume`` ``[B, C, X, Y, Z]`` → ``[B, C, X, Y, Z]``."""
+        if volume.dim() != 5 or volume.shape[1] != self.embed_dim:
+            raise ValueError(f"expected volume [B,{self.embed_dim},X,Y,Z], got {tuple(volume.shape)}")
+        batch, c = volume.shape[:2]
+        size = volume.shape[2:]
+        pos = sine_positional_encoding_3d(size, c, device=volume.device, dtype=volume.dtype)
+        pos = pos.flatten(1).transpose(0, 1)[None]  # [1, XYZ, C]
+        axes = [(torch.arange(s, device=volume.device, dtype=volume.dtype) + 0.5) / s for s in size]
+        ref = torch.stack(torch.meshgrid(*axes, indexing="ij"), dim=-1).reshape(1, -1, 3)
+        ref = ref.expand(batch, -1, -1)
+        src = volume.flatten(2).transpose(1, 2)  # [B, XYZ, C], row-major over (X, Y, Z) like ref
+        for layer in self.layers:
+            src = layer(src, pos, ref, size, self.chunk_size)
+        return src.transpose(1, 2).reshape(batch, c, *size)
