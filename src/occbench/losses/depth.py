@@ -1,0 +1,131 @@
+"""Depth losses: SILog and L1 on metric depth maps, and a depth-distribution consistency loss over bins."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+
+def _valid_mask(target: torch.Tensor, mask: torch.Tensor | None, eps: float) -> torch.Tensor:
+    if mask is None:
+        return target > eps
+    if mask.shape != target.shape:
+        raise ValueError(f"mask must match target {tuple(target.shape)}, got {tuple(mask.shape)}")
+    return mask.bool()
+
+
+def silog_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None,
+               variance_focus: float = 0.5, eps: float = 1e-6) -> torch.Tensor:
+    """Scale-invariant log loss as mmsegmentation's ``SiLogLoss``, which GaussTR uses.
+
+    Per sample (first dimension), with ``g = log(max(target, eps)) - log(max(pred, eps))`` over its valid
+    pixels: ``sqrt(E[g²] - λ·E[g]²)`` with ``λ = variance_focus`` (mmseg: 0.5, no ×10 scale); the result
+    is the mean over samples that have at least one valid pixel.
+
+    Args:
+        pred: ``[B, ...]`` predicted depth.
+        target: ``[B, ...]`` target depth.
+        mask: ``[B, ...]`` bool of pixels to supervise; ``None`` means ``target > eps`` (mmseg's mask).
+        variance_focus: ``λ`` in ``[0, 1]``.
+
+    Returns:
+        Scalar; 0 when no pixel is valid.
+    """
+    if pred.shape != target.shape or pred.dim() < 2:
+        raise ValueError(f"pred and target must be the same [B,...] shape, got {tuple(pred.shape)}, "
+                         f"{tuple(target.shape)}")
+    if not 0.0 <= variance_focus <= 1.0:
+        raise ValueError(f"variance_focus must be in [0, 1], got {variance_focus}")
+    valid = _valid_mask(target, mask, eps).flatten(1).to(pred.dtype)
+    g = (torch.log(target.clamp(min=eps)) - torch.log(pred.clamp(min=eps))).flatten(1) * valid
+    n = valid.sum(1)
+    mean_sq = (g * g).sum(1) / n.clamp(min=1)
+    mean = g.sum(1) / n.clamp(min=1)
+    # The clamp keeps sqrt's gradient finite when a sample is fitted exactly.
+    per_sample = torch.sqrt((mean_sq - variance_focus * mean * mean).clamp(min=1e-12))
+    has = n > 0
+    return (per_sample * has).sum() / has.sum().clamp(min=1)
+
+
+def l1_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean absolute error over valid pixels.
+
+    Args:
+        pred: ``[B, ...]`` predicted depth.
+        target: ``[B, ...]`` target depth.
+        mask: ``[B, ...]`` bool of pixels to supervise; ``None`` means ``target > 0``.
+
+    Returns:
+        Scalar; 0 when no pixel is valid.
+    """
+    if pred.shape != target.shape:
+        raise ValueError(f"pred and target must have the same shape, got {tuple(pred.shape)}, "
+                         f"{tuple(target.shape)}")
+    valid = _valid_mask(target, mask, 0.0)
+    return ((pred - target).abs() * valid).sum() / valid.sum().clamp(min=1)
+
+
+def bin_centers(d_min: float, d_max: float, num_bins: int, device: torch.device | str | None = None,
+                dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """Centres of ``num_bins`` uniform depth bins on ``[d_min, d_max)`` → ``[D]``."""
+    if not d_max > d_min or num_bins <= 0:
+        raise ValueError(f"need d_max > d_min and num_bins > 0, got {d_min}, {d_max}, {num_bins}")
+    step = (d_max - d_min) / num_bins
+    return d_min + (torch.arange(num_bins, device=device, dtype=dtype) + 0.5) * step
+
+
+def _pool_min_positive(depth: torch.Tensor, factor: int) -> torch.Tensor:
+    """Smallest positive depth of every ``factor×factor`` patch (0 where the patch has none)."""
+    b, h, w = depth.shape
+    patches = depth.reshape(b, h // factor, factor, w // factor, factor).transpose(2, 3).flatten(3)
+    masked = torch.where(patches > 0, patches, torch.full_like(patches, float("inf")))
+    pooled = masked.min(dim=-1).values
+    return torch.where(torch.isinf(pooled), torch.zeros_like(pooled), pooled)
+
+
+def depth_distribution_loss(logits: torch.Tensor, depth: torch.Tensor, d_min: float, d_max: float,
+                            num_bins: int, sigma: float | None = 0.5) -> torch.Tensor:
+    """Consistency between a predicted depth distribution ``Dp`` and a depth map ``D`` (VisHall3D).
+
+    As the VisHall3D code: when ``depth`` is larger than the logits by an integer factor, each logit pixel
+    takes the smallest positive depth of its patch; the target is a Gaussian of std ``sigma`` (0.5 m there)
+    around that depth, integrated over the uniform bins of ``[d_min, d_max)`` and renormalised; the loss
+    is ``KL(target ‖ softmax(logits))`` averaged over pixels with ``d_min < D < d_max``. With
+    ``sigma=None`` the target is the one-hot bin containing ``D`` (cross-entropy).
+
+    Args:
+        logits: ``[B, D, h, w]`` unnormalised depth-bin scores.
+        depth: ``[B, H, W]`` metric depth, ``H = s·h`` and ``W = s·w`` for an integer ``s ≥ 1``; 0 = none.
+        d_min, d_max, num_bins: the bins (``num_bins`` must equal ``D``).
+        sigma: target std in metres, or ``None`` for a one-hot target.
+
+    Returns:
+        Scalar; 0 when no pixel has a depth in range.
+    """
+    if logits.dim() != 4 or depth.dim() != 3 or depth.shape[0] != logits.shape[0]:
+        raise ValueError(f"expected logits [B,D,h,w] and depth [B,H,W], got {tuple(logits.shape)}, "
+                         f"{tuple(depth.shape)}")
+    if logits.shape[1] != num_bins:
+        raise ValueError(f"logits have {logits.shape[1]} bins but num_bins={num_bins}")
+    h, w = logits.shape[-2:]
+    factor = depth.shape[1] // h
+    if factor < 1 or depth.shape[1] != factor * h or depth.shape[2] != factor * w:
+        raise ValueError(f"depth {tuple(depth.shape[1:])} must be an integer multiple of logits {(h, w)}")
+    if sigma is not None and sigma <= 0:
+        raise ValueError(f"sigma must be positive or None, got {sigma}")
+    if factor > 1:
+        depth = _pool_min_positive(depth, factor)
+    valid = (depth > d_min) & (depth < d_max)
+    if not bool(valid.any()):
+        return logits.sum() * 0.0
+    log_p = F.log_softmax(logits, dim=1).movedim(1, -1)[valid]  # [M, D]
+    d = depth[valid].to(log_p.dtype)
+    step = (d_max - d_min) / num_bins
+    if sigma is None:
+        index = ((d - d_min) / step).long().clamp(max=num_bins - 1)
+        return F.nll_loss(log_p, index)
+    edges = d_min + torch.arange(num_bins + 1, device=d.device, dtype=d.dtype) * step
+    cdf = torch.special.ndtr((edges[None, :] - d[:, None]) / sigma)
+    target = cdf[:, 1:] - cdf[:, :-1]
+    target = target / target.sum(1, keepdim=True)
+    return F.kl_div(log_p, target, reduction="sum") / d.numel()
