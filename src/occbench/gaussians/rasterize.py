@@ -1,0 +1,370 @@
+"""Differentiable 3-D Gaussian splatting with gsplat's conventions (``gsplat.rasterization`` defaults).
+
+Conventions (gsplat 1.4, ``rasterize_mode="classic"``, ``render_mode="RGB+D"``, no background):
+
+* covariance ``R S Sᵀ Rᵀ`` from normalised (w, x, y, z) quaternions; EWA projection with the Jacobian of
+  the pinhole projection at the camera-space mean, whose ``x/z`` and ``y/z`` are clamped to the image
+  extent plus ``0.3·tan(fov/2)`` on each side (the mean itself is projected unclamped);
+* ``eps2d`` (0.3 px²) added to the 2-D covariance diagonal, no antialiasing compensation;
+* radius ``ceil(3·sqrt(λ_max))`` with ``λ_max = b + sqrt(max(b² − det, 0.01))``, ``b = trace/2``;
+  Gaussians with ``det <= 0``, camera ``z`` outside ``(near_plane, far_plane)`` or whose radius square
+  misses the image are culled;
+* a Gaussian reaches every pixel of the ``tile_size``-tiles its radius square overlaps (gsplat's tile
+  intersection: tiles ``floor(m/t − r/t) .. ceil(m/t + r/t) − 1``); ``tile_size`` is therefore part of
+  the definition, as it is in gsplat (default 16 there and here);
+* pixel centres at ``+0.5``; ``α = min(0.999, o·exp(−σ))`` with ``σ = ½ Δᵀ Σ'⁻¹ Δ``, ``Δ = mean − pixel``;
+  a Gaussian with ``σ < 0`` or ``α < 1/255`` is skipped;
+* front to back by camera-space ``z`` of the means (ties by Gaussian index); compositing stops at the
+  first Gaussian that would bring the transmittance to ``<= 1e-4``, which is not composited;
+* ``colors = Σ wᵢ cᵢ``, ``depth = Σ wᵢ zᵢ`` (not normalised), ``alphas = 1 − T_final`` with
+  ``wᵢ = αᵢ Πⱼ<ᵢ (1 − αⱼ)``.
+
+gsplat clamps α at 0.999 (``MAX_ALPHA`` of its CUDA kernel); the original 3DGS rasterizer uses 0.99.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from typing import Literal
+
+import torch
+from torch.utils.checkpoint import checkpoint as _checkpoint
+
+from occbench.gaussians.covariance import covariance
+
+ALPHA_MAX = 0.999
+ALPHA_MIN = 1.0 / 255.0
+TRANSMITTANCE_MIN = 1e-4
+
+Backend = Literal["auto", "torch", "gsplat"]
+
+
+def gsplat_available() -> bool:
+    """Whether the optional ``gsplat`` package (CUDA) can be imported."""
+    return importlib.util.find_spec("gsplat") is not None
+
+
+def _check_inputs(means, quats, scales, opacities, colors, viewmats, Ks, width, height) -> None:
+    n = means.shape[0] if means.ndim == 2 else -1
+    if means.ndim != 2 or means.shape[1] != 3:
+        raise ValueError(f"means must be [N,3], got {tuple(means.shape)}")
+    if quats.shape != (n, 4) or scales.shape != (n, 3) or opacities.shape != (n,):
+        raise ValueError(f"expected quats [N,4], scales [N,3], opacities [N] with N={n}, got "
+                         f"{tuple(quats.shape)}, {tuple(scales.shape)}, {tuple(opacities.shape)}")
+    if viewmats.ndim != 3 or viewmats.shape[1:] != (4, 4) or Ks.shape != (viewmats.shape[0], 3, 3):
+        raise ValueError(f"expected viewmats [C,4,4] and Ks [C,3,3], got {tuple(viewmats.shape)}, "
+                         f"{tuple(Ks.shape)}")
+    if not (colors.ndim == 2 and colors.shape[0] == n) and not (
+            colors.ndim == 3 and colors.shape[:2] == (viewmats.shape[0], n)):
+        raise ValueError(f"colors must be [N,D] or [C,N,D] with N={n}, got {tuple(colors.shape)}")
+    if width <= 0 or height <= 0:
+        raise ValueError(f"width and height must be positive, got {width}x{height}")
+
+
+def project_gaussians(means: torch.Tensor, covars: torch.Tensor, viewmats: torch.Tensor, Ks: torch.Tensor,
+                      width: int, height: int, near_plane: float = 0.01, far_plane: float = 1e10,
+                      eps2d: float = 0.3) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """EWA projection of 3-D Gaussians into pinhole cameras (gsplat's ``fully_fused_projection``).
+
+    Args:
+        means: ``[N, 3]`` world-frame means.
+        covars: ``[N, 3, 3]`` world-frame covariances.
+        viewmats: ``[C, 4, 4]`` world → camera (OpenCV) transforms.
+        Ks: ``[C, 3, 3]`` intrinsics.
+        width, height: image size in pixels.
+
+    Returns:
+        ``means2d`` ``[C, N, 2]`` pixel coordinates, ``conics`` ``[C, N, 3]`` (upper triangle ``a, b, c`` of
+        the inverse 2-D covariance, blur included), ``depths`` ``[C, N]`` camera ``z`` and ``radii``
+        ``[C, N]`` int64 pixel radii, 0 for culled Gaussians.
+    """
+    if means.ndim != 2 or means.shape[1] != 3 or covars.shape != (means.shape[0], 3, 3):
+        raise ValueError(f"expected means [N,3] and covars [N,3,3], got {tuple(means.shape)}, "
+                         f"{tuple(covars.shape)}")
+    if viewmats.ndim != 3 or viewmats.shape[1:] != (4, 4) or Ks.shape != (viewmats.shape[0], 3, 3):
+        raise ValueError(f"expected viewmats [C,4,4] and Ks [C,3,3], got {tuple(viewmats.shape)}, "
+                         f"{tuple(Ks.shape)}")
+    rot, trans = viewmats[:, :3, :3], viewmats[:, :3, 3]
+    means_c = torch.einsum("cij,nj->cni", rot, means) + trans[:, None]
+    covars_c = rot[:, None] @ covars[None] @ rot[:, None].transpose(-1, -2)
+    tx, ty, tz = means_c.unbind(-1)
+    fx, fy = Ks[:, 0, 0, None], Ks[:, 1, 1, None]
+    cx, cy = Ks[:, 0, 2, None], Ks[:, 1, 2, None]
+    # Clamp the Jacobian's evaluation point to 1.3x the field of view (gsplat) so that Gaussians far
+    # outside the image do not get huge projected footprints.
+    tan_x, tan_y = 0.5 * width / fx, 0.5 * height / fy
+    lim_x = ((cx / fx + 0.3 * tan_x), ((width - cx) / fx + 0.3 * tan_x))
+    lim_y = ((cy / fy + 0.3 * tan_y), ((height - cy) / fy + 0.3 * tan_y))
+    jx = tz * torch.minimum(torch.maximum(tx / tz, -lim_x[0]), lim_x[1])
+    jy = tz * torch.minimum(torch.maximum(ty / tz, -lim_y[0]), lim_y[1])
+    zero = torch.zeros_like(tz)
+    jac = torch.stack([fx / tz, zero, -fx * jx / tz**2, zero, fy / tz, -fy * jy / tz**2], dim=-1)
+    jac = jac.reshape(*tz.shape, 2, 3)
+    cov2d = jac @ covars_c @ jac.transpose(-1, -2)
+    means2d = torch.stack([fx * tx / tz + cx, fy * ty / tz + cy], dim=-1)
+
+    a = cov2d[..., 0, 0] + eps2d
+    c = cov2d[..., 1, 1] + eps2d
+    b = 0.5 * (cov2d[..., 0, 1] + cov2d[..., 1, 0])
+    det = a * c - b * b
+    det_safe = det.clamp_min(1e-10)
+    conics = torch.stack([c / det_safe, -b / det_safe, a / det_safe], dim=-1)
+    with torch.no_grad():
+        half_trace = 0.5 * (a + c)
+        lam_max = half_trace + (half_trace**2 - det_safe).clamp_min(0.01).sqrt()
+        radius = torch.ceil(3.0 * lam_max.sqrt())
+        valid = (det > 0) & (tz > near_plane) & (tz < far_plane)
+        u, v = means2d[..., 0], means2d[..., 1]
+        valid &= (u + radius > 0) & (u - radius < width) & (v + radius > 0) & (v - radius < height)
+        radii = torch.where(valid, radius, torch.zeros_like(radius)).long()
+    return means2d, conics, tz, radii
+
+
+def tile_ranges(means2d: torch.Tensor, radii: torch.Tensor, tile_size: int, tiles_x: int,
+                tiles_y: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Tiles each projected Gaussian overlaps (gsplat's ``isect_tiles`` rule), half-open ranges.
+
+    Args:
+        means2d: ``[C, N, 2]``; radii: ``[C, N]`` (0 = culled); tiles_x/tiles_y: tiles per row/column.
+
+    Returns:
+        ``x0, x1, y0, y1`` ``[C, N]`` int64 with ``x0 <= tile_x < x1`` (empty for culled Gaussians).
+    """
+    with torch.no_grad():
+        tile_r = radii.to(means2d.dtype) / tile_size
+        tx, ty = means2d[..., 0] / tile_size, means2d[..., 1] / tile_size
+        x0 = torch.floor(tx - tile_r).clamp(0, tiles_x).long()
+        x1 = torch.ceil(tx + tile_r).clamp(0, tiles_x).long()
+        y0 = torch.floor(ty - tile_r).clamp(0, tiles_y).long()
+        y1 = torch.ceil(ty + tile_r).clamp(0, tiles_y).long()
+        culled = radii <= 0
+        x1 = torch.where(culled, x0, x1)
+        y1 = torch.where(culled, y0, y1)
+    return x0, x1, y0, y1
+
+
+def composite(alpha: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
+    """Front-to-back compositing with gsplat's exclusive early stop.
+
+    Args:
+        alpha: ``[B, P, K]`` per-pixel opacities of depth-sorted Gaussians (0 where skipped).
+        feats: ``[B, K, F]`` values to accumulate.
+
+    Returns:
+        ``[B, P, F]`` accumulated ``Σ wᵢ fᵢ``, ``wᵢ = αᵢ Πⱼ<ᵢ (1 − αⱼ)`` over the composited Gaussians.
+    """
+    if alpha.ndim != 3 or feats.ndim != 3 or feats.shape[:2] != (alpha.shape[0], alpha.shape[2]):
+        raise ValueError(f"expected alpha [B,P,K] and feats [B,K,F], got {tuple(alpha.shape)}, "
+                         f"{tuple(feats.shape)}")
+    t_after = torch.cumprod(1 - alpha, dim=-1)
+    t_before = torch.cat([torch.ones_like(t_after[..., :1]), t_after[..., :-1]], dim=-1)
+    # The transmittance after each Gaussian never increases along K, so "every earlier Gaussian was
+    # composited and this one keeps T above the threshold" is simply T_after > threshold (a prefix).
+    weights = torch.where(t_after > TRANSMITTANCE_MIN, alpha * t_before, 0.0)
+    return torch.bmm(weights, feats)
+
+
+def _render_tiles(gid: torch.Tensor, slot_valid: torch.Tensor, px: torch.Tensor, py: torch.Tensor,
+                  means2d: torch.Tensor, conics: torch.Tensor, opacities: torch.Tensor,
+                  feats: torch.Tensor) -> torch.Tensor:
+    """Dense evaluation of ``B`` tiles with depth-sorted Gaussian ids ``gid [B, K]`` → ``[B, t², F]``.
+
+    ``slot_valid [B, K]`` marks real (non-padding) slots; ``px``/``py`` ``[B, t]`` are the tiles' pixel-centre
+    columns/rows; ``means2d``, ``conics``, ``opacities``, ``feats`` are indexed by ``gid``.
+    """
+    m, con = means2d[gid], conics[gid]  # [B, K, 2], [B, K, 3]
+    opac = torch.where(slot_valid, opacities[gid], 0.0)  # padding slots get α = 0
+    # Pixel offsets are separable on a tile, so the quadratic form is assembled from [B, t, K] pieces.
+    dx = m[:, None, :, 0] - px[:, :, None]
+    dy = m[:, None, :, 1] - py[:, :, None]
+    qx = (-0.5 * con[:, None, :, 0]) * dx * dx
+    qy = (-0.5 * con[:, None, :, 2]) * dy * dy
+    bx = -con[:, None, :, 1] * dx
+    neg_sigma = (qx[:, None] + bx[:, None] * dy[:, :, None]) + qy[:, :, None]  # [B, t(y), t(x), K]
+    alpha = (opac[:, None, None, :] * torch.exp(neg_sigma)).clamp_max(ALPHA_MAX)
+    alpha = torch.where((neg_sigma <= 0) & (alpha >= ALPHA_MIN), alpha, 0.0)
+    return composite(alpha.flatten(1, 2), feats[gid])
+
+
+def _rasterize_torch(means, quats, scales, opacities, colors, viewmats, Ks, width, height, near_plane,
+                     far_plane, eps2d, tile_size, max_pairs_per_chunk, checkpoint):
+    cams, n = viewmats.shape[0], means.shape[0]
+    means2d, conics, depths, radii = project_gaussians(means, covariance(scales, quats), viewmats, Ks, width,
+                                                       height, near_plane, far_plane, eps2d)
+    tiles_x, tiles_y = -(-width // tile_size), -(-height // tile_size)
+    n_tiles, pix = tiles_x * tiles_y, tile_size * tile_size
+    dim = colors.shape[-1]
+    device, dtype = means.device, means2d.dtype
+
+    # Per-(camera, Gaussian) values, flattened to index them by intersection.
+    cols = colors.expand(cams, n, dim) if colors.ndim == 2 else colors
+    # The constant channel accumulates Σ w = 1 − T_final, i.e. the alpha map.
+    feats = torch.cat([cols, depths[..., None], torch.ones_like(depths[..., None])], dim=-1)
+    feats = feats.reshape(cams * n, dim + 2)
+    opac = opacities.expand(cams, n).reshape(cams * n)
+    means2d_f, conics_f = means2d.reshape(cams * n, 2), conics.reshape(cams * n, 3)
+
+    with torch.no_grad():
+        x0, x1, y0, y1 = tile_ranges(means2d, radii, tile_size, tiles_x, tiles_y)
+        span_x = (x1 - x0).reshape(-1)
+        counts = span_x * (y1 - y0).reshape(-1)
+        total = int(counts.sum())
+    out = torch.zeros(cams * n_tiles, pix, dim + 2, device=device, dtype=dtype)
+    if total > 0:
+        with torch.no_grad():
+            # One entry per (camera, Gaussian, tile) intersection, then sorted by (camera, tile, depth).
+            owner = torch.repeat_interleave(torch.arange(cams * n, device=device), counts)
+            local = torch.arange(total, device=device) - (torch.cumsum(counts, 0) - counts)[owner]
+            tile_x = x0.reshape(-1)[owner] + local % span_x[owner]
+            tile_y = y0.reshape(-1)[owner] + local // span_x[owner]
+            tile_id = (owner // n) * n_tiles + tile_y * tiles_x + tile_x
+            order = torch.argsort(depths.detach().reshape(-1)[owner], stable=True)
+            order = order[torch.argsort(tile_id[order], stable=True)]
+            sorted_gid = owner[order]
+            tile_count = torch.bincount(tile_id, minlength=cams * n_tiles)
+            tile_start = torch.cumsum(tile_count, 0) - tile_count
+            # Longest lists first so that each chunk pads its tiles to similar lengths.
+            busy = torch.nonzero(tile_count, as_tuple=True)[0]
+            busy = busy[torch.argsort(tile_count[busy], descending=True, stable=True)]
+            busy_count = tile_count[busy].tolist()
+            offset = torch.arange(tile_size, device=device).to(dtype) + 0.5
+        pieces, done = [], 0
+        while done < len(busy_count):
+            k = busy_count[done]
+            take = max(1, max_pairs_per_chunk // (pix * k))
+            tiles = busy[done:done + take]
+            done += take
+            with torch.no_grad():
+                slot = torch.arange(k, device=device)
+                slot_valid = slot[None] < tile_count[tiles, None]
+                index = (tile_start[tiles, None] + slot[None]).clamp_max(total - 1)
+                gid = torch.where(slot_valid, sorted_gid[index], torch.zeros_like(index))
+                within = tiles % n_tiles
+                px = ((within % tiles_x) * tile_size).to(dtype)[:, None] + offset[None]
+                py = ((within // tiles_x) * tile_size).to(dtype)[:, None] + offset[None]
+            args = (gid, slot_valid, px, py, means2d_f, conics_f, opac, feats)
+            if checkpoint:
+                piece = _checkpoint(_render_tiles, *args, use_reentrant=False)
+            else:
+                piece = _render_tiles(*args)
+            pieces.append((tiles, piece))
+        out = out.index_copy(0, torch.cat([t for t, _ in pieces]), torch.cat([p for _, p in pieces]))
+    image = out.reshape(cams, tiles_y, tiles_x, tile_size, tile_size, dim + 2).permute(0, 1, 3, 2, 4, 5)
+    image = image.reshape(cams, tiles_y * tile_size, tiles_x * tile_size, dim + 2)[:, :height, :width]
+    return image[..., :dim], image[..., dim], image[..., dim + 1]
+
+
+def _rasterize_gsplat(means, quats, scales, opacities, colors, viewmats, Ks, width, height, near_plane,
+                      far_plane, eps2d, tile_size):
+    import gsplat
+
+    render, alphas, _ = gsplat.rasterization(
+        means, quats, scales, opacities, colors, viewmats, Ks, width, height, near_plane=near_plane,
+        far_plane=far_plane, eps2d=eps2d, tile_size=tile_size, render_mode="RGB+D", rasterize_mode="classic")
+    return render[..., :-1], render[..., -1], alphas[..., 0]
+
+
+def rasterize(means: torch.Tensor, quats: torch.Tensor, scales: torch.Tensor, opacities: torch.Tensor,
+              colors: torch.Tensor, viewmats: torch.Tensor, Ks: torch.Tensor, width: int, height: int,
+              near_plane: float = 0.01, far_plane: float = 1e10, eps2d: float = 0.3,
+              backend: Backend = "auto", tile_size: int = 16, max_pairs_per_chunk: int = 1 << 21,
+              checkpoint: bool | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Render 3-D Gaussians into ``C`` pinhole cameras (``gsplat.rasterization`` with ``RGB+D``).
+
+    See the module docstring for the exact conventions, which both backends share.
+
+    The torch backend projects all Gaussians (``O(C·N)``), lists per tile the Gaussians whose radius square
+    overlaps it (culled ones and empty tiles cost nothing), sorted by depth, and evaluates tiles densely,
+    longest lists first, in chunks of at most ``max(max_pairs_per_chunk, tile_size²·K)`` pixel–Gaussian
+    pairs with a cumulative-product transmittance. Peak memory beyond the inputs, with ``b`` bytes per
+    float, ``I`` tile–Gaussian intersections, ``P`` pairs per chunk and ``H', W'`` the image rounded up to
+    whole tiles, is about ``100·I + 3·b·C·H'·W'·(D+2) + 12·b·P`` bytes (≈ 0.25–0.4 GB measured at
+    6×432×768, 1800 Gaussians, D=3, I=1.5 M). With ``checkpoint`` (default: whenever autograd records)
+    each chunk is recomputed in backward instead of stored, which keeps training within the same bound
+    plus the output gradients; without it autograd keeps ``~10·b`` bytes per pair of every chunk.
+
+    Args:
+        means: ``[N, 3]`` world-frame means.
+        quats: ``[N, 4]`` rotations ``(w, x, y, z)`` (normalised internally).
+        scales: ``[N, 3]`` per-axis standard deviations.
+        opacities: ``[N]`` in ``[0, 1]``.
+        colors: ``[N, D]`` (or ``[C, N, D]``) features to render.
+        viewmats: ``[C, 4, 4]`` world → camera (OpenCV: x right, y down, z forward).
+        Ks: ``[C, 3, 3]`` intrinsics.
+        width, height: image size.
+        near_plane, far_plane: camera-``z`` culling bounds.
+        eps2d: blur added to the projected covariance diagonal (px²).
+        backend: ``"torch"``, ``"gsplat"`` (CUDA + ``gsplat`` required) or ``"auto"`` (gsplat on CUDA when
+            importable, torch otherwise).
+        tile_size: tile edge in pixels (also defines a Gaussian's reach, as in gsplat).
+        max_pairs_per_chunk: torch backend memory knob (pixel–Gaussian pairs per dense chunk).
+        checkpoint: torch backend: recompute chunks in backward (``None``: when gradients are recorded).
+
+    Returns:
+        ``colors`` ``[C, H, W, D]``, accumulated depth ``[C, H, W]`` (``Σ w·z``) and ``alphas`` ``[C, H, W]``.
+    """
+    _check_inputs(means, quats, scales, opacities, colors, viewmats, Ks, width, height)
+    if backend not in ("auto", "torch", "gsplat"):
+        raise ValueError(f"backend must be 'auto', 'torch' or 'gsplat', got {backend!r}")
+    if tile_size <= 0 or max_pairs_per_chunk <= 0:
+        raise ValueError(f"tile_size and max_pairs_per_chunk must be positive, got {tile_size}, "
+                         f"{max_pairs_per_chunk}")
+    if backend == "gsplat" and not (means.is_cuda and gsplat_available()):
+        raise RuntimeError("backend='gsplat' needs CUDA tensors and the optional gsplat package "
+                           "(pip install 'occbench[cuda]'); use backend='torch' or 'auto' instead")
+    if backend == "gsplat" or (backend == "auto" and means.is_cuda and gsplat_available()):
+        return _rasterize_gsplat(means, quats, scales, opacities, colors, viewmats, Ks, width, height,
+                                 near_plane, far_plane, eps2d, tile_size)
+    if checkpoint is None:
+        tensors = (means, quats, scales, opacities, colors, viewmats, Ks)
+        checkpoint = torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
+    return _rasterize_torch(means, quats, scales, opacities, colors, viewmats, Ks, width, height, near_plane,
+                            far_plane, eps2d, tile_size, max_pairs_per_chunk, checkpoint)
+
+
+def rasterize_dense_reference(means: torch.Tensor, quats: torch.Tensor, scales: torch.Tensor,
+                              opacities: torch.Tensor, colors: torch.Tensor, viewmats: torch.Tensor,
+                              Ks: torch.Tensor, width: int, height: int, near_plane: float = 0.01,
+                              far_plane: float = 1e10, eps2d: float = 0.3, tile_size: int = 16,
+                              pixel_chunk: int = 4096) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Naive baseline for :func:`rasterize`: every pixel against every Gaussian of its camera.
+
+    Same conventions and arguments as :func:`rasterize` (torch backend) but without tiling or culling:
+    per camera the Gaussians are depth-sorted once and each chunk of ``pixel_chunk`` pixels evaluates all
+    ``N`` of them (``O(C·H·W·N)`` work, ``~b·12·pixel_chunk·N`` bytes per chunk).
+
+    Returns:
+        ``colors`` ``[C, H, W, D]``, depth ``[C, H, W]``, alphas ``[C, H, W]``.
+    """
+    _check_inputs(means, quats, scales, opacities, colors, viewmats, Ks, width, height)
+    cams, n = viewmats.shape[0], means.shape[0]
+    means2d, conics, depths, radii = project_gaussians(means, covariance(scales, quats), viewmats, Ks, width,
+                                                       height, near_plane, far_plane, eps2d)
+    tiles_x, tiles_y = -(-width // tile_size), -(-height // tile_size)
+    x0, x1, y0, y1 = tile_ranges(means2d, radii, tile_size, tiles_x, tiles_y)
+    cols = colors.expand(cams, n, colors.shape[-1]) if colors.ndim == 2 else colors
+    v, u = torch.meshgrid(torch.arange(height, device=means.device), torch.arange(width, device=means.device),
+                          indexing="ij")
+    u, v = u.reshape(-1), v.reshape(-1)
+    outputs = []
+    for cam in range(cams):
+        order = torch.argsort(depths[cam].detach(), stable=True)
+        m, con, op = means2d[cam, order], conics[cam, order], opacities[order]
+        feats = torch.cat([cols[cam, order], depths[cam, order, None], torch.ones_like(depths[cam, order, None])],
+                          dim=-1)
+        gx0, gx1, gy0, gy1 = x0[cam, order], x1[cam, order], y0[cam, order], y1[cam, order]
+        rows = []
+        for start in range(0, u.numel(), pixel_chunk):
+            pu, pv = u[start:start + pixel_chunk, None], v[start:start + pixel_chunk, None]
+            tu, tv = pu // tile_size, pv // tile_size
+            reach = (tu >= gx0) & (tu < gx1) & (tv >= gy0) & (tv < gy1)  # [P, N]
+            dx = m[None, :, 0] - (pu.to(m.dtype) + 0.5)
+            dy = m[None, :, 1] - (pv.to(m.dtype) + 0.5)
+            sigma = 0.5 * (con[None, :, 0] * dx * dx + con[None, :, 2] * dy * dy) + con[None, :, 1] * dx * dy
+            alpha = (op[None] * torch.exp(-sigma)).clamp_max(ALPHA_MAX)
+            ok = reach & (sigma >= 0) & (alpha >= ALPHA_MIN)
+            alpha = torch.where(ok, alpha, 0.0)
+            rows.append(composite(alpha[None], feats[None])[0])
+        outputs.append(torch.cat(rows).reshape(height, width, -1))
+    image = torch.stack(outputs)
+    return image[..., :-2], image[..., -2], image[..., -1]

@@ -1,0 +1,367 @@
+"""occbench.gaussians against independent references: loop renderers, dense voxel sums, closed forms."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from occbench.gaussians import (
+    covariance,
+    gsplat_available,
+    quat_to_rotmat,
+    rasterize,
+    rasterize_dense_reference,
+    rotmat_to_quat,
+    voxelize,
+    voxelize_loop_reference,
+)
+from occbench.geometry.grid import GridSpec
+
+F64 = torch.float64
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Independent references
+# ----------------------------------------------------------------------------------------------------------
+
+def rodrigues(q: np.ndarray) -> np.ndarray:
+    """Rotation of a (w, x, y, z) quaternion via axis-angle (a different route than the product formula)."""
+    q = q / np.linalg.norm(q)
+    angle = 2 * math.acos(max(-1.0, min(1.0, q[0])))
+    axis = q[1:] / max(np.linalg.norm(q[1:]), 1e-300)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * k @ k
+
+
+def rotmat_torch(q: torch.Tensor) -> torch.Tensor:
+    """Rodrigues in torch scalars, so the brute-force renderer is differentiable w.r.t. quats."""
+    q = q / q.norm()
+    half = torch.atan2(q[1:].norm(), q[0])
+    axis = q[1:] / q[1:].norm()
+    zero = torch.zeros((), dtype=q.dtype)
+    k = torch.stack([torch.stack([zero, -axis[2], axis[1]]), torch.stack([axis[2], zero, -axis[0]]),
+                     torch.stack([-axis[1], axis[0], zero])])
+    angle = 2 * half
+    return torch.eye(3, dtype=q.dtype) + torch.sin(angle) * k + (1 - torch.cos(angle)) * k @ k
+
+
+def val(t: torch.Tensor) -> float:
+    return float(t.detach())
+
+
+def brute_force_render(means, quats, scales, opacities, colors, viewmats, Ks, width, height,
+                       near=0.01, far=1e10, eps2d=0.3, tile=16):
+    """Per camera, per pixel, per Gaussian transcription of gsplat's classic rasterizer (RGB+D)."""
+    out_c, out_d, out_a = [], [], []
+    for cam in range(viewmats.shape[0]):
+        rv, tv, K = viewmats[cam, :3, :3], viewmats[cam, :3, 3], Ks[cam]
+        fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+        splats = []
+        for g in range(means.shape[0]):
+            p = rv @ means[g] + tv
+            x, y, z = p[0], p[1], p[2]
+            if not (near < val(z) < far):
+                continue
+            r = rotmat_torch(quats[g])
+            cov = rv @ (r @ torch.diag(scales[g] ** 2) @ r.T) @ rv.T
+            limx_neg, limx_pos = cx / fx + 0.3 * 0.5 * width / fx, (width - cx) / fx + 0.3 * 0.5 * width / fx
+            limy_neg, limy_pos = cy / fy + 0.3 * 0.5 * height / fy, (height - cy) / fy + 0.3 * 0.5 * height / fy
+            jx = z * torch.clamp(x / z, -limx_neg, limx_pos)
+            jy = z * torch.clamp(y / z, -limy_neg, limy_pos)
+            zero = torch.zeros((), dtype=z.dtype)
+            jac = torch.stack([torch.stack([fx / z, zero, -fx * jx / z**2]),
+                               torch.stack([zero, fy / z, -fy * jy / z**2])])
+            cov2 = jac @ cov @ jac.T + eps2d * torch.eye(2, dtype=z.dtype)
+            det = val(torch.linalg.det(cov2))
+            if det <= 0:
+                continue
+            b = 0.5 * val(cov2[0, 0] + cov2[1, 1])
+            radius = math.ceil(3 * math.sqrt(b + math.sqrt(max(b * b - det, 0.01))))
+            u, v = fx * x / z + cx, fy * y / z + cy
+            if val(u) + radius <= 0 or val(u) - radius >= width or val(v) + radius <= 0 or \
+                    val(v) - radius >= height:
+                continue
+            nx, ny = -(-width // tile), -(-height // tile)
+            tiles = (min(max(math.floor(val(u) / tile - radius / tile), 0), nx),
+                     min(max(math.ceil(val(u) / tile + radius / tile), 0), nx),
+                     min(max(math.floor(val(v) / tile - radius / tile), 0), ny),
+                     min(max(math.ceil(val(v) / tile + radius / tile), 0), ny))
+            splats.append((val(z), g, torch.stack([u, v]), torch.linalg.inv(cov2), z, tiles))
+        splats.sort(key=lambda s: (s[0], s[1]))
+        img_c, img_d, img_a = [], [], []
+        for row in range(height):
+            for col in range(width):
+                trans = torch.ones((), dtype=means.dtype)
+                acc = torch.zeros(colors.shape[1], dtype=means.dtype)
+                dep = torch.zeros((), dtype=means.dtype)
+                for _, g, m2, prec, z, (tx0, tx1, ty0, ty1) in splats:
+                    if not (tx0 <= col // tile < tx1 and ty0 <= row // tile < ty1):
+                        continue
+                    delta = m2 - torch.tensor([col + 0.5, row + 0.5], dtype=means.dtype)
+                    sigma = 0.5 * delta @ prec @ delta
+                    alpha = torch.clamp(opacities[g] * torch.exp(-sigma), max=0.999)
+                    if val(sigma) < 0 or val(alpha) < 1 / 255:
+                        continue
+                    nxt = trans * (1 - alpha)
+                    if val(nxt) <= 1e-4:
+                        break
+                    acc = acc + alpha * trans * colors[g]
+                    dep = dep + alpha * trans * z
+                    trans = nxt
+                img_c.append(acc)
+                img_d.append(dep)
+                img_a.append(1 - trans)
+        out_c.append(torch.stack(img_c).reshape(height, width, -1))
+        out_d.append(torch.stack(img_d).reshape(height, width))
+        out_a.append(torch.stack(img_a).reshape(height, width))
+    return torch.stack(out_c), torch.stack(out_d), torch.stack(out_a)
+
+
+def look_at(eye, target) -> torch.Tensor:
+    """World → camera (OpenCV) matrix of a camera at ``eye`` looking at ``target`` (world z up)."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    fwd = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    down = np.cross(fwd, right)
+    rot = np.stack([right, down, fwd])
+    view = np.eye(4)
+    view[:3, :3], view[:3, 3] = rot, -rot @ eye
+    return torch.tensor(view, dtype=F64)
+
+
+def random_scene(seed: int, n: int = 20, cams: int = 3, width: int = 20, height: int = 16, dim: int = 3):
+    gen = torch.Generator().manual_seed(seed)
+    means = torch.randn(n, 3, generator=gen, dtype=F64) * torch.tensor([1.5, 1.5, 0.8], dtype=F64)
+    quats = torch.randn(n, 4, generator=gen, dtype=F64)
+    scales = torch.rand(n, 3, generator=gen, dtype=F64) * 0.5 + 0.05
+    opacities = torch.rand(n, generator=gen, dtype=F64) * 0.9 + 0.1
+    # Large opaque ones near the centre so that early termination happens.
+    opacities[: n // 2] = 0.995
+    scales[: n // 2] += 0.3
+    means[: n // 2] *= 0.3
+    colors = torch.rand(n, dim, generator=gen, dtype=F64)
+    eyes = [(-6.0, 0.3, 0.5), (0.2, -5.0, 1.0), (4.0, 4.0, -0.5), (0.5, 0.0, 0.2)][:cams]
+    viewmats = torch.stack([look_at(e, (0.0, 0.0, 0.0)) for e in eyes])
+    Ks = torch.tensor([[18.0, 0, width / 2 + 0.3], [0, 17.0, height / 2 - 0.4], [0, 0, 1]], dtype=F64)
+    return means, quats, scales, opacities, colors, viewmats, Ks.repeat(cams, 1, 1), width, height
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Covariance and rotations
+# ----------------------------------------------------------------------------------------------------------
+
+def test_quat_to_rotmat_matches_rodrigues():
+    q = torch.randn(16, 4, generator=torch.Generator().manual_seed(0), dtype=F64)
+    expected = np.stack([rodrigues(x) for x in q.numpy()])
+    np.testing.assert_allclose(quat_to_rotmat(q).numpy(), expected, atol=1e-12)
+
+
+def test_rotmat_to_quat_round_trip_including_half_turns():
+    q = torch.randn(64, 4, generator=torch.Generator().manual_seed(1), dtype=F64)
+    q = torch.cat([q, torch.tensor([[0.0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [1e-9, 0.6, 0.8, 0]], dtype=F64)])
+    back = rotmat_to_quat(quat_to_rotmat(q))
+    q = q / q.norm(dim=-1, keepdim=True)
+    same = torch.minimum((back - q).abs().amax(-1), (back + q).abs().amax(-1))
+    assert same.max() < 1e-7
+    assert (back[:, 0] >= 0).all()
+
+
+def test_covariance_closed_form_rotation_about_z():
+    theta, s = 0.7, np.array([0.5, 1.5, 2.0])
+    quat = torch.tensor([[math.cos(theta / 2), 0, 0, math.sin(theta / 2)]], dtype=F64) * 3.0  # unnormalised
+    rz = np.array([[math.cos(theta), -math.sin(theta), 0], [math.sin(theta), math.cos(theta), 0], [0, 0, 1]])
+    expected = rz @ np.diag(s**2) @ rz.T
+    np.testing.assert_allclose(covariance(torch.tensor(s[None]), quat)[0].numpy(), expected, atol=1e-12)
+
+
+def test_shape_errors():
+    with pytest.raises(ValueError):
+        covariance(torch.ones(3, 3), torch.ones(2, 4))
+    scene = random_scene(0)
+    with pytest.raises(ValueError):
+        rasterize(scene[0][:, :2], *scene[1:], backend="torch")
+    with pytest.raises(ValueError):
+        voxelize(torch.zeros(2, 3), torch.eye(3).repeat(3, 1, 1), torch.ones(2), torch.ones(2, 1),
+                 GridSpec((0, 0, 0), 1.0, (2, 2, 2)))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Renderer
+# ----------------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(("seed", "tile"), [(0, 16), (1, 4), (2, 8)])
+def test_rasterize_matches_brute_force(seed, tile):
+    scene = random_scene(seed)
+    with torch.no_grad():
+        got = rasterize(*scene, backend="torch", tile_size=tile, max_pairs_per_chunk=3000)
+        ref = brute_force_render(*scene, tile=tile)
+    for a, b in zip(got, ref, strict=True):
+        assert a.shape == b.shape
+        torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-9)
+    assert ref[2].max() > 0.99 and (ref[2] == 0).any()  # opaque pixels and empty pixels both occur
+
+
+def test_early_termination_is_exclusive():
+    # Three Gaussians straight ahead of the camera; the centre pixel sees their peaks (σ = 0).
+    K = torch.tensor([[[20.0, 0, 4.5], [0, 20.0, 3.5], [0, 0, 1]]], dtype=F64)
+    view = torch.eye(4, dtype=F64)[None]
+    means = torch.tensor([[0, 0, 2.0], [0, 0, 3.0], [0, 0, 4.0]], dtype=F64)
+    quats = torch.tensor([[1.0, 0, 0, 0]], dtype=F64).repeat(3, 1)
+    scales = torch.full((3, 3), 0.3, dtype=F64)
+    colors = torch.eye(3, dtype=F64)
+    for opac, expected_color, expected_t in [
+        ((0.99, 0.9, 0.99), (0.99, 0.01 * 0.9, 0.0), 0.01 * 0.1),  # 3rd would reach 1e-5: not composited
+        ((0.995, 0.995, 0.5), (0.995, 0.0, 0.0), 0.005),  # 2nd would reach 2.5e-5: stop there
+        ((0.9, 0.9, 0.9), (0.9, 0.09, 0.009), 1e-3),  # T = 1e-3 stays above the threshold
+    ]:
+        color, depth, alpha = rasterize(means, quats, scales, torch.tensor(opac, dtype=F64), colors, view, K,
+                                        9, 7, backend="torch")
+        np.testing.assert_allclose(color[0, 3, 4].numpy(), expected_color, atol=1e-12)
+        np.testing.assert_allclose(float(alpha[0, 3, 4]), 1 - expected_t, atol=1e-12)
+        np.testing.assert_allclose(float(depth[0, 3, 4]), float(color[0, 3, 4] @ means[:, 2]), atol=1e-12)
+
+
+def test_single_isotropic_gaussian_analytic():
+    f, d, s, o = 30.0, 5.0, 0.4, 0.8
+    K = torch.tensor([[[f, 0, 8.5], [0, f, 6.5], [0, 0, 1]]], dtype=F64)
+    args = (torch.tensor([[0, 0, d]], dtype=F64), torch.tensor([[1.0, 0, 0, 0]], dtype=F64),
+            torch.full((1, 3), s, dtype=F64), torch.tensor([o], dtype=F64), torch.ones(1, 1, dtype=F64),
+            torch.eye(4, dtype=F64)[None], K, 17, 13)
+    color, depth, alpha = rasterize(*args, backend="torch")
+    var = (f * s / d) ** 2 + 0.3  # EWA at the optical axis plus the 0.3 px² blur
+    assert float(alpha[0, 6, 8]) == pytest.approx(o, abs=1e-12)
+    assert float(alpha[0, 6, 10]) == pytest.approx(o * math.exp(-0.5 * 4 / var), abs=1e-12)
+    assert float(alpha[0, 8, 9]) == pytest.approx(o * math.exp(-0.5 * 5 / var), abs=1e-12)
+    assert float(depth[0, 6, 8]) == pytest.approx(o * d, abs=1e-12)
+    torch.testing.assert_close(color[..., 0], alpha)
+    # Behind the camera or closer than the near plane: culled.
+    for z in (-d, 0.005):
+        behind = rasterize(torch.tensor([[0, 0, z]], dtype=F64), *args[1:], backend="torch")
+        assert behind[2].abs().max() == 0
+
+
+def test_chunking_and_checkpoint_do_not_change_values_or_gradients():
+    scene = list(random_scene(3, n=30, width=24, height=18))
+    outs = []
+    for pairs, ckpt in [(1 << 20, False), (700, True), (1, True)]:
+        params = [t.clone().requires_grad_() for t in scene[:5]]
+        color, depth, alpha = rasterize(*params, *scene[5:], backend="torch", tile_size=8,
+                                        max_pairs_per_chunk=pairs, checkpoint=ckpt)
+        (color.square().sum() + 0.1 * depth.sum() + alpha.sum()).backward()
+        outs.append([color, depth, alpha] + [p.grad for p in params])
+    for other in outs[1:]:
+        for a, b in zip(outs[0], other, strict=True):
+            torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-10)
+
+
+def test_gradients_match_brute_force_autograd():
+    means, quats, scales, opac, colors, view, K, _, _ = random_scene(4, n=6, cams=1)
+    means = means * 0.5
+    width, height = 10, 8
+    grads = []
+    for fn in (lambda *a: rasterize(*a, backend="torch", tile_size=4), lambda *a: brute_force_render(*a, tile=4)):
+        params = [t.clone().requires_grad_() for t in (means, quats, scales, opac, colors)]
+        color, depth, alpha = fn(*params, view, K, width, height)
+        weight = torch.linspace(0.5, 1.5, color.numel(), dtype=F64).reshape(color.shape)
+        ((color * weight).sum() + 0.2 * depth.sum() + alpha.square().sum()).backward()
+        grads.append([p.grad for p in params])
+    for name, a, b in zip(("means", "quats", "scales", "opacities", "colors"), *grads, strict=True):
+        assert torch.isfinite(a).all(), name
+        assert a.abs().sum() > 0, name
+        torch.testing.assert_close(a, b, atol=1e-9, rtol=1e-7, msg=name)
+
+
+def test_dense_reference_matches_tiled_renderer():
+    scene = random_scene(5, n=40, width=37, height=29)
+    got = rasterize(*scene, backend="torch", tile_size=8, max_pairs_per_chunk=5000)
+    ref = rasterize_dense_reference(*scene, tile_size=8, pixel_chunk=100)
+    for a, b in zip(got, ref, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-10)
+
+
+def test_backend_selection():
+    scene = random_scene(6, n=4)
+    if not (torch.cuda.is_available() and gsplat_available()):
+        with pytest.raises(RuntimeError, match="gsplat"):
+            rasterize(*scene, backend="gsplat")
+    auto = rasterize(*scene, backend="auto")
+    torch.testing.assert_close(auto[2], rasterize(*scene, backend="torch")[2])
+    with pytest.raises(ValueError):
+        rasterize(*scene, backend="cuda")
+
+
+@pytest.mark.skipif(not (torch.cuda.is_available() and gsplat_available()), reason="needs CUDA and gsplat")
+def test_torch_backend_agrees_with_gsplat():
+    scene = [t.float().cuda() if torch.is_tensor(t) else t for t in random_scene(7, n=200, width=96, height=64)]
+    ref = rasterize(*scene, backend="gsplat")
+    got = rasterize(*scene, backend="torch")
+    for a, b in zip(got, ref, strict=True):
+        torch.testing.assert_close(a, b, atol=2e-4, rtol=1e-3)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Voxelizer
+# ----------------------------------------------------------------------------------------------------------
+
+def dense_voxelize(means, covs, opac, feats, grid: GridSpec):
+    """All voxels × all Gaussians with the ±3σ box rule (differentiable, float64)."""
+    centres = grid.centers(dtype=means.dtype).reshape(-1, 1, 3)
+    d = centres - means[None]  # [V, N, 3]
+    half = 3 * torch.sqrt(torch.diagonal(covs, dim1=-2, dim2=-1))
+    inside = (d.abs() <= half[None]).all(-1)
+    maha = torch.einsum("vni,nij,vnj->vn", d, torch.linalg.inv(covs), d)
+    w = opac[None] * torch.exp(-0.5 * maha) * inside
+    density = w.sum(1)
+    out = (w @ feats) / density.clamp_min(1e-6)[:, None]
+    return density.reshape(grid.shape), out.reshape(*grid.shape, -1)
+
+
+def random_gaussians(seed: int, n: int, grid: GridSpec, dim: int = 4):
+    gen = torch.Generator().manual_seed(seed)
+    lower, upper = torch.tensor(grid.origin, dtype=F64), torch.tensor(grid.upper, dtype=F64)
+    means = lower - 0.5 + torch.rand(n, 3, generator=gen, dtype=F64) * (upper - lower + 1.0)
+    scales = torch.rand(n, 3, generator=gen, dtype=F64) * 0.3 + 0.03
+    covs = covariance(scales, torch.randn(n, 4, generator=gen, dtype=F64))
+    opac = torch.rand(n, generator=gen, dtype=F64)
+    feats = torch.randn(n, dim, generator=gen, dtype=F64)
+    return means, covs, opac, feats
+
+
+def test_voxelize_matches_dense_computation():
+    grid = GridSpec((-1.0, -1.5, 0.0), (0.25, 0.3, 0.2), (9, 10, 7))
+    gaussians = random_gaussians(0, 25, grid)
+    ref = dense_voxelize(*gaussians, grid)
+    for block, pairs in ((4, 1 << 22), (3, 50), (1, 1000)):
+        got = voxelize(*gaussians, grid, block_size=block, max_pairs_per_chunk=pairs)
+        for a, b in zip(got, ref, strict=True):
+            torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-10)
+    assert (ref[0] == 0).any() and (ref[0] > 0).sum() > 50
+    for a, b in zip(voxelize_loop_reference(*gaussians, grid), ref, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-10)
+
+
+def test_voxelize_gaussian_outside_grid_contributes_nothing():
+    grid = GridSpec((0.0, 0.0, 0.0), 1.0, (4, 4, 4))
+    density, feats = voxelize(torch.tensor([[10.0, 2, 2]], dtype=F64), 0.04 * torch.eye(3, dtype=F64)[None],
+                              torch.ones(1, dtype=F64), torch.ones(1, 2, dtype=F64), grid)
+    assert density.abs().max() == 0 and feats.abs().max() == 0
+
+
+@pytest.mark.parametrize("checkpoint", [False, True])
+def test_voxelize_gradients_match_dense(checkpoint):
+    grid = GridSpec((-1.0, -1.0, 0.0), 0.3, (7, 6, 5))
+    base = random_gaussians(1, 12, grid, dim=3)
+    grads = []
+    for fn in (lambda *a: voxelize(*a, grid, max_pairs_per_chunk=200, checkpoint=checkpoint),
+               lambda *a: dense_voxelize(*a, grid)):
+        params = [t.clone().requires_grad_() for t in base]
+        density, feats = fn(*params)
+        (density.square().sum() + (feats * torch.linspace(-1, 1, 3, dtype=F64)).sum()).backward()
+        grads.append([p.grad for p in params])
+    for a, b in zip(*grads, strict=True):
+        assert torch.isfinite(a).all() and a.abs().sum() > 0
+        torch.testing.assert_close(a, b, atol=1e-9, rtol=1e-7)
