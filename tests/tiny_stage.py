@@ -56,10 +56,13 @@ class TinyDataModule(L.LightningDataModule):
 
 
 class TinyStage(L.LightningModule):
-    def __init__(self, info: DatasetInfo, optim: dict) -> None:
+    def __init__(self, info: DatasetInfo, optim: dict, init_from: str | None = None) -> None:
         super().__init__()
         self.save_hyperparameters(ignore=["info"])
         self.classifier = torch.nn.Conv2d(3, info.num_classes, 1)
+        if init_from is not None:
+            state = torch.load(init_from, map_location="cpu", weights_only=False)["state_dict"]
+            self.load_state_dict(state)
         self.metrics = torch.nn.ModuleDict({s: SSCMetrics(info.num_classes) for s in ("val", "test")})
 
     def forward(self, img: torch.Tensor) -> torch.Tensor:

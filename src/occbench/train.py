@@ -74,7 +74,8 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
 
     L.seed_everything(cfg.seed, workers=True)
     datamodule: L.LightningDataModule = instantiate(cfg.data)
-    model: L.LightningModule = instantiate(cfg.model, info=datamodule.info, _convert_="all")
+    # A partial, so that DatasetInfo (a dataclass) reaches the stage as is rather than converted to a dict.
+    model: L.LightningModule = instantiate(cfg.model, _partial_=True, _convert_="all")(info=datamodule.info)
     callbacks = instantiate_group(cfg.get("callbacks"))
     loggers = instantiate_group(cfg.get("logger"))
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
@@ -100,6 +101,8 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         "exp_name": cfg.exp_name,
         "seed": cfg.seed,
         "config_hash": config_hash(cfg),
+        "data": datamodule.info.name,
+        "scale": cfg.get("scale", {}).get("name"),
         "final": {k: v for k, v in final.items() if not k.startswith("test/")},
         "best": best,
         "test": test,

@@ -22,12 +22,12 @@ def resolved_container(cfg: DictConfig) -> dict:
 def config_hash(cfg: DictConfig | dict, exclude: Iterable[str] = RUN_ONLY_KEYS, length: int = 12) -> str:
     """A short hash of what a run computes: the resolved config without the run-only keys."""
     if isinstance(cfg, DictConfig):
-        cfg = cfg.copy()
+        raw = OmegaConf.to_container(cfg, resolve=False)
+        raw.pop("hydra", None)
         # The run directory is decided after hashing; a constant stands in so the rest resolves.
-        if "paths" in cfg and "output_dir" in cfg.paths:
-            cfg.paths.output_dir = "<run>"
-        cfg.pop("hydra", None)
-        container = resolved_container(cfg)
+        if "output_dir" in raw.get("paths", {}):
+            raw["paths"]["output_dir"] = "<run>"
+        container = resolved_container(OmegaConf.create(raw))
     else:
         container = copy.deepcopy(dict(cfg))
     for key in exclude:

@@ -1,0 +1,53 @@
+# More and smaller Gaussians (thesis §5.6, table 7): 2400 Gaussians (400 per view instead of 300)
+# with a 37.5% smaller maximum scale (max_scale_factor=0.625), otherwise as table 6.
+#   no_lidar        : as self_supervision/base
+#   lidar           : as self_supervision/base_l
+#   lidar_distilled : as self_supervision/base_d_l
+title: 2400 Gaussians with a 37.5% smaller maximum scale (Occ3D-nuScenes val)
+source: seed 001_c835f50cd91a19aa.txt, table 7
+paper_data: Occ3D-nuScenes val (camera mask)
+base: gausstr
+reference_row: no_lidar
+metrics:
+  iou: test/iou
+  miou: test/miou
+rows:
+  - name: no_lidar
+    label: No LiDAR supervision + original ResNet
+    overrides:
+      - model.feature_input=resnet
+      - model.backbone.trainable=true
+      - model.feature_sup=resnet
+      - model.feature_dim=64
+      - model.gaussian_depth=mlp
+      - "model.depth_sup=[warp]"
+      - model.gaussians_per_view=400
+      - model.max_scale_factor=0.625
+    paper: {iou: 37.17}
+  - name: lidar
+    label: LiDAR supervision + original ResNet
+    overrides:
+      - model.feature_input=resnet
+      - model.backbone.trainable=true
+      - model.feature_sup=resnet
+      - model.feature_dim=64
+      - model.gaussian_depth=mlp
+      - "model.depth_sup=[warp,lidar]"
+      - model.lidar_loss=l1
+      - model.gaussians_per_view=400
+      - model.max_scale_factor=0.625
+    paper: {iou: 36.1}
+  - name: lidar_distilled
+    label: LiDAR supervision + distilled ResNet
+    overrides:
+      - model.feature_input=distilled
+      - "model.distilled_ckpt={ckpt:replace_featup/rn_bb}"
+      - model.feature_sup=resnet
+      - model.feature_dim=64
+      - model.gaussian_depth=mlp
+      - "model.depth_sup=[warp,lidar]"
+      - model.lidar_loss=l1
+      - model.gaussians_per_view=400
+      - model.max_scale_factor=0.625
+    paper: {iou: 41.0}
+    needs: [replace_featup/rn_bb]

@@ -1,0 +1,44 @@
+# GaussTR baseline (thesis §5.1, table 2): FeatUp-like teacher features as input and as feature
+# supervision (512-d Gaussian features), Gaussians placed at Metric3D depth and supervised by it.
+#   gausstr_paper : the GaussTR paper's number, quoted (reference row)
+#   reimp         : the thesis' reimplementation → +exp=gausstr (feature_input/feature_sup teacher,
+#                   gaussian_depth=teacher, depth_sup=[teacher]); per-class IoU as printed
+title: GaussTR baseline (Occ3D-nuScenes val)
+source: seed 001_c835f50cd91a19aa.txt, table 2
+paper_data: Occ3D-nuScenes val (camera mask)
+base: gausstr
+reference_row: reimp
+metrics:
+  iou: test/iou
+  miou: test/miou
+  barrier: test/iou_barrier
+  bicycle: test/iou_bicycle
+  bus: test/iou_bus
+  car: test/iou_car
+  construction_vehicle: test/iou_construction_vehicle
+  motorcycle: test/iou_motorcycle
+  pedestrian: test/iou_pedestrian
+  traffic_cone: test/iou_traffic_cone
+  trailer: test/iou_trailer
+  truck: test/iou_truck
+  driveable_surface: test/iou_driveable_surface
+  sidewalk: test/iou_sidewalk
+  terrain: test/iou_terrain
+  manmade: test/iou_manmade
+  vegetation: test/iou_vegetation
+  others: test/iou_others
+  other_flat: test/iou_other_flat
+rows:
+  - name: gausstr_paper
+    label: GaussTR (paper)
+    reference: true
+    paper: {iou: 44.73, miou: 10.76}
+  - name: reimp
+    label: GaussTR (reimplementation)
+    overrides:
+      - model.feature_input=teacher
+      - model.feature_sup=teacher
+      - model.feature_dim=512
+      - model.gaussian_depth=teacher
+      - "model.depth_sup=[teacher]"
+    paper: {iou: 46.32, miou: 11.09, barrier: 2.42, bicycle: 4.08, bus: 12.62, car: 18.87, construction_vehicle: 5.82, motorcycle: 3.46, pedestrian: 2.5, traffic_cone: 3.09, trailer: 1.14, truck: 13.38, driveable_surface: 40.22, sidewalk: 15.87, terrain: 22.52, manmade: 20.09, vegetation: 22.52, others: 0.0, other_flat: 0.0}

@@ -1,0 +1,51 @@
+# No foundation model at inference (thesis §5.4, table 5): ResNet backbone and the depth MLP place
+# Gaussians; Metric3D supervises depth in both rows.
+#   featup_m3d_sup : FeatUp supervises features → feature_input=resnet feature_sup=teacher
+#                    gaussian_depth=mlp depth_sup=[teacher]
+#   resnet_m3d_sup : ResNet stages supervise features (64-d) → feature_sup=resnet (IoU only)
+title: No VFMs at inference (Occ3D-nuScenes val)
+source: seed 001_c835f50cd91a19aa.txt, table 5
+paper_data: Occ3D-nuScenes val (camera mask)
+base: gausstr
+reference_row: featup_m3d_sup
+metrics:
+  iou: test/iou
+  miou: test/miou
+  barrier: test/iou_barrier
+  bicycle: test/iou_bicycle
+  bus: test/iou_bus
+  car: test/iou_car
+  construction_vehicle: test/iou_construction_vehicle
+  motorcycle: test/iou_motorcycle
+  pedestrian: test/iou_pedestrian
+  traffic_cone: test/iou_traffic_cone
+  trailer: test/iou_trailer
+  truck: test/iou_truck
+  driveable_surface: test/iou_driveable_surface
+  sidewalk: test/iou_sidewalk
+  terrain: test/iou_terrain
+  manmade: test/iou_manmade
+  vegetation: test/iou_vegetation
+  others: test/iou_others
+  other_flat: test/iou_other_flat
+rows:
+  - name: featup_m3d_sup
+    label: FeatUp + M3D sup
+    overrides:
+      - model.feature_input=resnet
+      - model.backbone.trainable=true
+      - model.feature_sup=teacher
+      - model.feature_dim=512
+      - model.gaussian_depth=mlp
+      - "model.depth_sup=[teacher]"
+    paper: {iou: 43.99, miou: 10.73, barrier: 2.3, bicycle: 6.28, bus: 15.53, car: 19.35, construction_vehicle: 5.71, motorcycle: 0.79, pedestrian: 0.57, traffic_cone: 2.79, trailer: 0.95, truck: 11.88, driveable_surface: 41.07, sidewalk: 16.76, terrain: 20.68, manmade: 18.45, vegetation: 19.25, others: 0.0, other_flat: 0.0}
+  - name: resnet_m3d_sup
+    label: ResNet + M3D sup
+    overrides:
+      - model.feature_input=resnet
+      - model.backbone.trainable=true
+      - model.feature_sup=resnet
+      - model.feature_dim=64
+      - model.gaussian_depth=mlp
+      - "model.depth_sup=[teacher]"
+    paper: {iou: 40.3}

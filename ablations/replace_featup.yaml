@@ -1,0 +1,65 @@
+# Replacing FeatUp (thesis §5.2, table 3). All rows keep Metric3D depth for placing Gaussians and for
+# supervision (gaussian_depth=teacher, depth_sup=[teacher]).
+#   rn_bb       : trainable ResNet backbone (RN BB) instead of FeatUp input, FeatUp still supervises
+#                 features (512-d) → feature_input=resnet feature_sup=teacher; its checkpoint is the
+#                 "distilled" ResNet that later rows load
+#   rn_bb_sup   : ResNet backbone and ResNet-stage feature supervision (sup), 64-d features
+#                 → feature_input=resnet feature_sup=resnet feature_dim=64 (IoU only: no zero-shot)
+#   d_rn_bb_sup : as rn_bb_sup with the distilled backbone (D) → feature_input=distilled from rn_bb
+title: Replacing FeatUp with a ResNet backbone (Occ3D-nuScenes val)
+source: seed 001_c835f50cd91a19aa.txt, table 3
+paper_data: Occ3D-nuScenes val (camera mask)
+base: gausstr
+reference_row: rn_bb
+metrics:
+  iou: test/iou
+  miou: test/miou
+  barrier: test/iou_barrier
+  bicycle: test/iou_bicycle
+  bus: test/iou_bus
+  car: test/iou_car
+  construction_vehicle: test/iou_construction_vehicle
+  motorcycle: test/iou_motorcycle
+  pedestrian: test/iou_pedestrian
+  traffic_cone: test/iou_traffic_cone
+  trailer: test/iou_trailer
+  truck: test/iou_truck
+  driveable_surface: test/iou_driveable_surface
+  sidewalk: test/iou_sidewalk
+  terrain: test/iou_terrain
+  manmade: test/iou_manmade
+  vegetation: test/iou_vegetation
+  others: test/iou_others
+  other_flat: test/iou_other_flat
+rows:
+  - name: rn_bb
+    label: RN BB
+    overrides:
+      - model.feature_input=resnet
+      - model.backbone.trainable=true
+      - model.feature_sup=teacher
+      - model.feature_dim=512
+      - model.gaussian_depth=teacher
+      - "model.depth_sup=[teacher]"
+    paper: {iou: 45.42, miou: 9.71, barrier: 2.0, bicycle: 1.08, bus: 9.63, car: 19.53, construction_vehicle: 2.69, motorcycle: 0.03, pedestrian: 0.42, traffic_cone: 0.02, trailer: 1.98, truck: 11.43, driveable_surface: 41.31, sidewalk: 16.03, terrain: 16.06, manmade: 21.1, vegetation: 21.8, others: 0.0, other_flat: 0.0}
+  - name: rn_bb_sup
+    label: RN BB+sup
+    overrides:
+      - model.feature_input=resnet
+      - model.backbone.trainable=true
+      - model.feature_sup=resnet
+      - model.feature_dim=64
+      - model.gaussian_depth=teacher
+      - "model.depth_sup=[teacher]"
+    paper: {iou: 45.15}
+  - name: d_rn_bb_sup
+    label: D RN BB+sup
+    overrides:
+      - model.feature_input=distilled
+      - "model.distilled_ckpt={ckpt:replace_featup/rn_bb}"
+      - model.feature_sup=resnet
+      - model.feature_dim=64
+      - model.gaussian_depth=teacher
+      - "model.depth_sup=[teacher]"
+    paper: {iou: 46.7}
+    needs: [rn_bb]

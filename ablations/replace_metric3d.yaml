@@ -1,0 +1,58 @@
+# Replacing Metric3D (thesis §5.3, table 4). FeatUp-like teacher features as input and supervision.
+#   m3d_sup     : Gaussians placed by the depth MLP, Metric3D still supervises depth
+#                 → gaussian_depth=mlp depth_sup=[teacher]
+#   warp        : no Metric3D at all; photometric warping of t±1 supervises depth → depth_sup=[warp]
+#   warp_smooth : warping plus the edge-aware smoothness loss → depth_sup=[warp,smooth]
+title: Replacing Metric3D depth (Occ3D-nuScenes val)
+source: seed 001_c835f50cd91a19aa.txt, table 4
+paper_data: Occ3D-nuScenes val (camera mask)
+base: gausstr
+reference_row: m3d_sup
+metrics:
+  iou: test/iou
+  miou: test/miou
+  barrier: test/iou_barrier
+  bicycle: test/iou_bicycle
+  bus: test/iou_bus
+  car: test/iou_car
+  construction_vehicle: test/iou_construction_vehicle
+  motorcycle: test/iou_motorcycle
+  pedestrian: test/iou_pedestrian
+  traffic_cone: test/iou_traffic_cone
+  trailer: test/iou_trailer
+  truck: test/iou_truck
+  driveable_surface: test/iou_driveable_surface
+  sidewalk: test/iou_sidewalk
+  terrain: test/iou_terrain
+  manmade: test/iou_manmade
+  vegetation: test/iou_vegetation
+  others: test/iou_others
+  other_flat: test/iou_other_flat
+rows:
+  - name: m3d_sup
+    label: M3D sup
+    overrides:
+      - model.feature_input=teacher
+      - model.feature_sup=teacher
+      - model.feature_dim=512
+      - model.gaussian_depth=mlp
+      - "model.depth_sup=[teacher]"
+    paper: {iou: 43.22, miou: 9.96, barrier: 2.11, bicycle: 3.93, bus: 11.24, car: 16.38, construction_vehicle: 4.35, motorcycle: 3.0, pedestrian: 1.49, traffic_cone: 2.11, trailer: 0.93, truck: 11.41, driveable_surface: 39.82, sidewalk: 14.94, terrain: 21.69, manmade: 16.92, vegetation: 18.96, others: 0.0, other_flat: 0.0}
+  - name: warp
+    label: Warp
+    overrides:
+      - model.feature_input=teacher
+      - model.feature_sup=teacher
+      - model.feature_dim=512
+      - model.gaussian_depth=mlp
+      - "model.depth_sup=[warp]"
+    paper: {iou: 36.22, miou: 6.74, barrier: 1.27, bicycle: 2.02, bus: 4.18, car: 8.77, construction_vehicle: 4.37, motorcycle: 0.67, pedestrian: 0.43, traffic_cone: 1.1, trailer: 0.7, truck: 5.84, driveable_surface: 26.74, sidewalk: 11.12, terrain: 19.65, manmade: 14.4, vegetation: 13.25, others: 0.0, other_flat: 0.0}
+  - name: warp_smooth
+    label: Warp+smooth
+    overrides:
+      - model.feature_input=teacher
+      - model.feature_sup=teacher
+      - model.feature_dim=512
+      - model.gaussian_depth=mlp
+      - "model.depth_sup=[warp,smooth]"
+    paper: {iou: 34.63, miou: 6.24, barrier: 1.82, bicycle: 1.88, bus: 3.87, car: 7.5, construction_vehicle: 4.13, motorcycle: 0.61, pedestrian: 0.48, traffic_cone: 0.31, trailer: 0.2, truck: 6.08, driveable_surface: 26.53, sidewalk: 11.9, terrain: 18.96, manmade: 10.74, vegetation: 11.03, others: 0.0, other_flat: 0.0}

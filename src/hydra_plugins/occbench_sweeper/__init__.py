@@ -1,0 +1,1 @@
+"""occbench's Hydra plugins: the ``ablation`` sweeper (``ablation_sweeper.py``)."""

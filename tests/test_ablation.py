@@ -1,0 +1,158 @@
+"""Ablation tables, the resumable sweep and the report, on the tiny stage (tests/tiny_stage.py)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from occbench.ablation import ABLATIONS_DIR, compose_job, load_table, load_tables, plan
+from occbench.errors import ConfigError
+from occbench.report import report
+from occbench.train import CONFIG_DIR
+
+TESTS = Path(__file__).resolve().parent
+TINY_TABLES = TESTS / "ablations"
+SEARCH = f"file://{TESTS / 'conf'}"
+
+
+def sweep(results: Path, *args: str, wait: bool = True):
+    env = {**os.environ, "PYTHONPATH": str(TESTS), "OCCBENCH_ROOT": str(results), "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "occbench.sweep", f"ablations_dir={TINY_TABLES}", f"results_dir={results}",
+           f"hydra.searchpath=[{SEARCH}]", *args]
+    if not wait:
+        return subprocess.Popen(cmd, cwd=results, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                text=True, start_new_session=True)
+    return subprocess.run(cmd, cwd=results, env=env, capture_output=True, text=True, timeout=600)
+
+
+def status(results: Path) -> dict:
+    return {k: v["status"] for k, v in json.loads((results / "smoke" / "sweep_status.json").read_text()).items()}
+
+
+def test_every_paper_table_parses_and_every_row_composes():
+    tables = load_tables("all")
+    assert {t.name for t in tables} >= {
+        "vishall3d_components", "vishall3d_visibility", "vishall3d_benchmarks", "efficiency", "gausstr_baseline",
+        "replace_featup", "replace_metric3d", "no_vfm_inference", "self_supervision", "gaussian_count",
+        "semantic_tuning", "related_work"}
+    for layer in plan(tables, "smoke", [0]):
+        for job in layer:
+            cfg = compose_job(job, CONFIG_DIR)
+            assert cfg.scale.name == "smoke"
+
+
+def test_papers_numbers_are_in_the_files():
+    components = load_table(ABLATIONS_DIR / "vishall3d_components.yaml")
+    assert [(r.paper["iou"], r.paper["miou"]) for r in components.rows] == [
+        (42.11, 14.56), (46.44, 15.11), (45.88, 16.59), (46.38, 15.99), (46.14, 17.06)]
+    visibility = load_table(ABLATIONS_DIR / "vishall3d_visibility.yaml")
+    assert [r.paper["miou"] for r in visibility.rows] == [15.89, 16.65, 16.92, 17.06, 16.95]
+    assert all("reconstructed" in r.label for r in visibility.rows[1:])
+    tuning = load_table(ABLATIONS_DIR / "semantic_tuning.yaml")
+    assert tuning.row("base_d_u").paper["miou"] == 13.57 and tuning.row("base_d_u").paper["other_flat"] == 9.42
+    assert load_table(ABLATIONS_DIR / "self_supervision.yaml").row("base_d_l").paper == {"iou": 39.52}
+
+
+def test_an_unknown_override_fails_naming_the_file_and_row():
+    jobs = [j for layer in plan(load_tables("tiny_twin", TINY_TABLES), "smoke", [0]) for j in layer]
+    broken = next(j for j in jobs if j.row == "broken")
+    with pytest.raises(ConfigError, match=r"ablations/tiny_twin.yaml: row 'broken': .*no_such_knob"):
+        compose_job(broken, CONFIG_DIR, SEARCH)
+
+
+def test_plan_orders_dependencies_and_finds_cycles(tmp_path):
+    layers = plan(load_tables("tiny_lr", TINY_TABLES), "smoke", [0, 1])
+    assert [[f"{j.row}/{j.seed}" for j in layer] for layer in layers] == [
+        ["fast/0", "fast/1", "same_as_fast/0", "same_as_fast/1"], ["slow/0", "slow/1"]]
+    (tmp_path / "loop.yaml").write_text(
+        "title: t\nsource: s\npaper_data: p\nbase: tiny\nmetrics: {iou: test/iou}\nrows:\n"
+        "  - {name: a, overrides: ['x={ckpt:b}'], needs: [b]}\n  - {name: b, overrides: ['x={ckpt:a}'], needs: [a]}\n")
+    with pytest.raises(ConfigError, match="cycle"):
+        plan(load_tables("loop", tmp_path), "smoke", [0])
+
+
+def test_bad_table_files_name_the_file_and_row(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("title: t\nsource: s\npaper_data: p\nbase: tiny\nmetrics: {iou: test/iou}\n"
+                    "rows:\n  - {name: a, overrides: ['x={ckpt:b}']}\n")
+    with pytest.raises(ConfigError, match=r"bad.yaml: row 'a': .*needs does not list bad/b"):
+        load_table(path)
+    path.write_text("title: t\nsource: s\npaper_data: p\nbase: tiny\nmetrics: {iou: test/iou}\n"
+                    "rows:\n  - {name: a, paper: {miou: 3}}\n")
+    with pytest.raises(ConfigError, match=r"row 'a': paper values for unknown metrics \['miou'\]"):
+        load_table(path)
+
+
+def test_sweep_runs_in_order_shares_identical_runs_skips_finished_ones_and_reports_failures(tmp_path):
+    proc = sweep(tmp_path, "tables=tiny_lr,tiny_twin")
+    assert proc.returncode == 1 and "tiny_twin/broken/seed0" in proc.stderr
+    assert status(tmp_path) == {"tiny_lr/fast/seed0": "completed", "tiny_lr/same_as_fast/seed0": "shared",
+                                "tiny_twin/fast/seed0": "shared", "tiny_twin/broken/seed0": "failed",
+                                "tiny_lr/slow/seed0": "completed"}
+    runs = sorted((tmp_path / "smoke").glob("*/*/seed0-*/metrics.json"))
+    stamps = {p: p.stat().st_mtime_ns for p in runs}
+    proc = sweep(tmp_path, "tables=tiny_lr")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert set(status(tmp_path).values()) <= {"skipped", "shared"}
+    assert {p: p.stat().st_mtime_ns for p in runs} == stamps
+
+
+def test_slow_row_starts_from_the_checkpoint_of_the_row_it_needs(tmp_path):
+    proc = sweep(tmp_path, "tables=tiny_lr")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    fast = next((tmp_path / "smoke" / "tiny_lr" / "fast").glob("seed0-*"))
+    slow_config = next((tmp_path / "smoke" / "tiny_lr" / "slow").glob("seed0-*/config.yaml")).read_text()
+    best = json.loads((fast / "metrics.json").read_text())["best"]["checkpoint"]
+    assert f"init_from: {best}" in slow_config
+
+
+def test_an_interrupted_sweep_loses_nothing_that_finished(tmp_path):
+    proc = sweep(tmp_path, "tables=tiny_lr", "trainer.max_epochs=6", wait=False)
+    deadline = time.time() + 300
+    while not list((tmp_path / "smoke" / "tiny_lr" / "fast").glob("seed0-*/metrics.json")):
+        assert proc.poll() is None and time.time() < deadline, proc.stderr.read() if proc.stderr else ""
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = next((tmp_path / "smoke" / "tiny_lr" / "fast").glob("seed0-*/metrics.json"))
+    stamp = finished.stat().st_mtime_ns
+    done = sweep(tmp_path, "tables=tiny_lr", "trainer.max_epochs=6")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert status(tmp_path)["tiny_lr/fast/seed0"] == "skipped"
+    assert status(tmp_path)["tiny_lr/slow/seed0"] == "completed"
+    assert finished.stat().st_mtime_ns == stamp
+
+
+def _fixture_run(results: Path, row: str, seed: int, iou: float, miou: float | None) -> None:
+    run = results / "smoke" / "tiny_lr" / row / f"seed{seed}-abc{seed}"
+    run.mkdir(parents=True)
+    test = {"test/iou": iou} | ({"test/miou": miou} if miou is not None else {})
+    (run / "metrics.json").write_text(json.dumps({"test": test, "final": {}, "best": {}, "data": "tiny"}))
+
+
+def test_report_on_fixture_results_with_seeds_and_missing_rows(tmp_path):
+    results, out = tmp_path / "results", tmp_path / "reports"
+    _fixture_run(results, "fast", 0, 0.50, 0.30)
+    _fixture_run(results, "fast", 1, 0.60, 0.40)
+    _fixture_run(results, "same_as_fast", 0, 0.40, None)
+    report("smoke", results, out, "tiny_lr", TINY_TABLES)
+    md = (out / "tiny_lr.md").read_text()
+    # fast: mean 55.00, sample std 7.07 over 2 seeds; Δ vs itself is 0; slow has no results.
+    lines = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[1:-1]]
+             for line in md.splitlines() if line.startswith("| ") and "---" not in line}
+    header = lines["row"]
+    fast, slow, twin = (dict(zip(header, lines[name], strict=True)) for name in ("fast", "slow", "same_as_fast"))
+    assert fast["seeds"] == "2" and fast["iou (ours)"] == "55.00 ± 7.07" and fast["miou (ours)"] == "35.00 ± 7.07"
+    assert fast["iou (paper)"] == "50.00"
+    assert slow["seeds"] == "—" and slow["iou (ours)"] == "—" and slow["iou sign"] == ""
+    # same_as_fast: 40 vs 55 → −15 ours, paper 50 vs 50 → 0: signs differ; mIoU is missing, never zero.
+    assert twin["Δiou (ours)"] == "-15.00" and twin["Δiou (paper)"] == "+0.00" and twin["iou sign"] == "no"
+    assert twin["miou (ours)"] == "—"
+    assert (out / "tiny_lr.csv").is_file() and (out / "tiny_lr.tex").is_file() and (out / "tiny_lr.png").is_file()
+    index = (out / "index.md").read_text()
+    assert "[tiny_lr](tiny_lr.md)" in index and "| 2/3 |" in index
