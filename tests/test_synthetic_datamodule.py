@@ -1,0 +1,79 @@
+"""Synthetic datamodule: data contract, class statistics, cache and determinism across worker counts."""
+
+from __future__ import annotations
+
+import torch
+
+from occbench.data.classes import OCC3D_NUSCENES, SEMANTIC_KITTI
+from occbench.data.contract import check_sample
+from occbench.data.synthetic import SyntheticDataModule, SyntheticDataset, generate_labels, generate_sample
+
+SMALL = {"image_size": (32, 96), "voxel_size": 1.6, "teacher_dim": 16, "lidar_azimuths": 256}
+SMALL_SURROUND = {"image_size": (32, 48), "voxel_size": 3.2, "teacher_dim": 16, "lidar_azimuths": 256}
+
+
+def _same(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for key in a:
+        if isinstance(a[key], torch.Tensor):
+            assert a[key].dtype == b[key].dtype and torch.equal(a[key], b[key]), key
+        else:
+            assert a[key] == b[key], key
+
+
+def test_samples_follow_the_contract(tmp_path):
+    for rig, small, table in (("mono", SMALL, SEMANTIC_KITTI), ("surround", SMALL_SURROUND, OCC3D_NUSCENES)):
+        dm = SyntheticDataModule(rig=rig, num_train=2, num_val=1, num_test=1, cache_dir=tmp_path, **small)
+        info = dm.info
+        assert info.class_names == list(table.names)
+        assert info.num_cameras == (1 if rig == "mono" else 6)
+        assert info.metric == ("ssc" if rig == "mono" else "occ3d")
+        assert (info.empty_index, info.free_index) == ((0, None) if rig == "mono" else (None, 17))
+        assert info.text_embeddings.shape == (table.num_classes, 16)
+        for split in ("train", "val", "test"):
+            check_sample(dm.datasets[split][0], info)
+        batch = next(iter(dm.val_dataloader()))
+        assert batch["img"].shape[:2] == (1, info.num_cameras) and isinstance(batch["meta"], list)
+
+
+def test_class_frequencies_are_training_voxel_counts(tmp_path):
+    dm = SyntheticDataModule(rig="mono", num_train=3, num_val=1, num_test=1, cache_dir=tmp_path, **SMALL)
+    freq = dm.info.class_frequencies
+    expected = torch.zeros(20, dtype=torch.float64)
+    for i in range(3):
+        label = dm.datasets["train"][i]["voxel_label"]
+        expected += torch.bincount(label[label != 255], minlength=20).double()
+    assert torch.equal(freq, expected)
+    assert torch.equal(generate_labels(dm.config, "train", 1), dm.datasets["train"][1]["voxel_label"])
+    # Cached: a second datamodule reads the stored counts.
+    again = SyntheticDataModule(rig="mono", num_train=3, num_val=1, num_test=1, cache_dir=tmp_path, **SMALL)
+    assert torch.equal(again.info.class_frequencies, expected)
+
+
+def test_cache_roundtrip_and_invalidation(tmp_path):
+    dm = SyntheticDataModule(rig="surround", num_train=2, num_val=1, num_test=1, cache_dir=tmp_path,
+                             **SMALL_SURROUND)
+    dataset = dm.datasets["train"]
+    fresh = generate_sample(dm.config, "train", 1)
+    first = dataset[1]
+    assert dataset.path(1).exists()
+    _same(first, fresh)
+    _same(dataset[1], fresh)  # read back from the cache, bit-identical
+    # A damaged cache file is regenerated.
+    dataset.path(1).write_bytes(b"not a tensor file")
+    _same(dataset[1], fresh)
+    # Another generator config gets its own cache directory.
+    other = SyntheticDataset(type(dm.config)(**{**vars(dm.config), "depth_noise": "clean"}), "train", 2, tmp_path)
+    assert other.path(1) != dataset.path(1)
+    assert not torch.equal(other[1]["depth"], first["depth"])
+
+
+def test_identical_across_worker_counts_and_runs(tmp_path):
+    batches = []
+    for workers, cache in ((0, None), (2, tmp_path / "a"), (2, tmp_path / "a")):
+        dm = SyntheticDataModule(rig="mono", num_train=1, num_val=4, num_test=1, batch_size=2, num_workers=workers,
+                                 cache_dir=cache, **SMALL)
+        batches.append(list(dm.val_dataloader()))
+    for other in batches[1:]:
+        for a, b in zip(batches[0], other, strict=True):
+            _same(a, b)
