@@ -19,6 +19,8 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	# nuscenes-devkit declares numpy<2 but works with numpy 2; its real needs come with [dev].
+	$(BIN)/python -m pip install --quiet --no-deps 'nuscenes-devkit==1.2.0'
 	touch $(STAMP)
 
 train: setup

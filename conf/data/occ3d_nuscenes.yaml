@@ -1,0 +1,20 @@
+# Occ3D-nuScenes (docs/datasets.md). `root` is the nuScenes data root (v1.0-trainval/, samples/, gts/).
+# Building the index once needs nuscenes-devkit: pip install 'occbench[nuscenes]'.
+_target_: occbench.data.occ3d.Occ3DDataModule
+root: ???
+version: v1.0-trainval            # v1.0-mini: train / val mean mini_train / mini_val
+gts_dir: null                     # Occ3D gts/<scene>/<token>/labels.npz; null = <root>/gts
+image_size: [432, 768]            # 1600x900 resized x0.48 (GaussTR), K scaled
+teacher_feat_root: null           # FeatUp / MaskCLIP features <root>/<image stem>.npy [C, h, w] (GaussTR: data/nuscenes_featup)
+depth_root: null                  # Metric3D depth <root>/<image stem>.npy [900, 1600] (GaussTR: data/nuscenes_metric3d)
+lidar: true                       # LIDAR_TOP projected into lidar_depth
+temporal: true                    # previous / next keyframes for warping
+text_embeddings: null             # optional [18, D] class embeddings (.npy / .pt) for zero-shot semantics
+splits:
+  train: train
+  val: val
+  test: test                      # nuScenes test scenes (version v1.0-test); Occ3D test labels are not public
+test_on: val
+batch_size: 1
+num_workers: 4
+cache_dir: null

@@ -1,0 +1,104 @@
+"""``python -m occbench.export ckpt=PATH [data=NAME data.root=...] [split=test] [out=DIR]``: predictions
+in the official submission formats.
+
+- SemanticKITTI / KITTI-360: ``<out>/sequences/XX/predictions/NNNNNN.label``, uint16 raw ids (inverse
+  learning map), 256×256×32 in ``[x, y, z]`` order, as the SemanticKITTI evaluator and server expect;
+- Occ3D-nuScenes: ``<out>/<sample token>.npz`` (``np.savez_compressed`` of the uint8 200×200×16 prediction).
+
+The checkpoint is loaded as ``occbench.evaluate`` does (the run's ``config.yaml`` beside ``checkpoints/``
+names the stage and, unless ``data=`` is given, the dataset). The stage must provide
+``predict_voxels(batch) -> LongTensor [B, X, Y, Z]`` on the dataset's label grid (a coarser grid is
+block-upsampled to the official one). Files are written atomically. ``out`` defaults to
+``<run>/export/<dataset>_<split>``; other ``key=value`` arguments are overrides of ``conf/evaluate.yaml``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import get_class, instantiate
+from omegaconf import DictConfig
+
+from occbench.data.real import SPLITS, RealDataModule
+from occbench.errors import CheckpointError, ConfigError, OccbenchError
+from occbench.evaluate import run_config
+from occbench.train import CONFIG_DIR
+
+USAGE = "usage: python -m occbench.export ckpt=PATH [data=NAME data.root=...] [split=test] [out=DIR]"
+
+
+def parse_args(argv: list[str]) -> tuple[Path | None, list[str]]:
+    """``(out, overrides of conf/evaluate.yaml)``."""
+    out, overrides = None, []
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if not sep:
+            raise ConfigError(f"{arg!r}: expected key=value ({USAGE})")
+        if key == "out":
+            out = Path(value)
+        else:
+            overrides.append(arg)
+    return out, overrides
+
+
+def to_device(batch: dict, device: torch.device) -> dict:
+    return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+
+def export(cfg: DictConfig, out: Path | None = None) -> dict:
+    """Predict ``cfg.split`` with the checkpoint ``cfg.ckpt`` and write the submission files.
+
+    Returns:
+        ``{"out": folder, "files": number written, "dataset": name, "split": split}``.
+    """
+    ckpt = Path(cfg.ckpt)
+    if not ckpt.is_file():
+        raise CheckpointError(f"ckpt={str(ckpt)!r}: checkpoint file not found")
+    if cfg.split not in SPLITS:
+        raise ConfigError(f"split={cfg.split!r}: expected one of {SPLITS}")
+    run = run_config(ckpt)
+    datamodule = instantiate(cfg.data if cfg.get("data") is not None else run.data)
+    if not isinstance(datamodule, RealDataModule):
+        raise ConfigError(f"data={datamodule.__class__.__name__}: export writes official formats of real datasets "
+                          "only (semantickitti, kitti360, occ3d_nuscenes)")
+    info = datamodule.info
+    model = get_class(run.model._target_).load_from_checkpoint(ckpt, info=info, weights_only=False)
+    if not callable(getattr(model, "predict_voxels", None)):
+        raise CheckpointError(f"{ckpt}: stage {run.model._target_} has no predict_voxels(batch); it cannot export "
+                              "per-voxel predictions")
+    out = out or ckpt.parent.parent / "export" / f"{info.name}_{cfg.split}"
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    model = model.to(device).eval()
+    written = 0
+    with torch.no_grad():
+        for batch in datamodule.predict_dataloader(cfg.split):
+            pred = model.predict_voxels(to_device(batch, device))
+            if pred.shape[1:] != tuple(info.grid.shape):
+                raise CheckpointError(f"{ckpt}: predict_voxels returned {list(pred.shape)}, expected [B, "
+                                      f"{', '.join(map(str, info.grid.shape))}] on the dataset grid")
+            for meta, volume in zip(batch["meta"], pred.cpu().numpy(), strict=True):
+                datamodule.write_prediction(out, meta, volume)
+                written += 1
+    print(f"occbench.export: {written} predictions of {info.name} {cfg.split} written to {out}")
+    return {"out": str(out), "files": written, "dataset": info.name, "split": cfg.split}
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        out, overrides = parse_args(sys.argv[1:] if argv is None else argv)
+        if not any(arg.startswith("ckpt=") for arg in overrides):
+            raise ConfigError(f"ckpt=PATH is required ({USAGE})")
+        with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+            cfg = compose(config_name="evaluate", overrides=overrides)
+        export(cfg, out)
+    except OccbenchError as error:
+        print(f"occbench: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

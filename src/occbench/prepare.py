@@ -1,0 +1,127 @@
+"""``python -m occbench.prepare <dataset> root=PATH [key=value ...]``: check and index a real dataset.
+
+1. checks the whole tree (every frame's files, sizes, calibration) and prints everything missing as one
+   list (exit status 2);
+2. builds and caches the index each split's loader uses;
+3. writes downsampled labels (``downsample=2,4``, default: the config's ``label_scale`` when > 1) as
+   ``<cache_dir>/labels/<seq>/<frame>_1_<f>.npy`` (uint8, the rule of ``label_rule``);
+4. computes the training split's class voxel counts (the loss weights) into ``<cache_dir>/<dataset>_stats.json``.
+
+``<dataset>`` is a ``conf/data`` name (``semantickitti``, ``kitti360``, ``occ3d_nuscenes``); every other
+``key=value`` sets ``data.<key>`` (``root=...`` is ``data.root=...``). Own options: ``downsample=2,4``,
+``splits=train,val,test`` (which splits to check and index; default train, val and the config's ``test_on``).
+"""
+
+from __future__ import annotations
+
+import io
+import sys
+from pathlib import Path
+
+import numpy as np
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+
+from occbench.data.real import SPLITS, RealDataModule, atomic_write_bytes, downsample_labels
+from occbench.errors import ConfigError, OccbenchError
+from occbench.train import CONFIG_DIR
+
+USAGE = "usage: python -m occbench.prepare <semantickitti|kitti360|occ3d_nuscenes> root=PATH [key=value ...]"
+
+
+def parse_args(argv: list[str]) -> tuple[str, dict[str, str], list[str]]:
+    """``(dataset, own options, data overrides)`` from the command line."""
+    if not argv or "=" in argv[0] or argv[0] in ("-h", "--help"):
+        raise ConfigError(USAGE)
+    options, overrides = {}, []
+    for arg in argv[1:]:
+        key, sep, value = arg.partition("=")
+        if not sep:
+            raise ConfigError(f"{arg!r}: expected key=value ({USAGE})")
+        if key in ("downsample", "splits"):
+            options[key] = value
+        else:
+            overrides.append(f"data.{key.removeprefix('data.')}={value}")
+    return argv[0], options, overrides
+
+
+def load_datamodule(dataset: str, overrides: list[str]) -> RealDataModule:
+    """The dataset's datamodule from ``conf/data/<dataset>.yaml`` with the overrides, without the tree check."""
+    if not (Path(CONFIG_DIR) / "data" / f"{dataset}.yaml").is_file():
+        raise ConfigError(f"unknown dataset {dataset!r}: no conf/data/{dataset}.yaml")
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose(config_name="train", overrides=[f"data={dataset}", *overrides])
+    if cfg.data.get("root") in (None, "???") or not Path(cfg.data.root).is_dir():
+        raise ConfigError(f"data.root={cfg.data.get('root')!r}: dataset folder not found (pass root=/path/to/dataset)")
+    datamodule = instantiate(cfg.data, validate=False)
+    if not isinstance(datamodule, RealDataModule):
+        raise ConfigError(f"data={dataset} is not a real dataset (nothing to prepare)")
+    return datamodule
+
+
+def save_npy(path: Path, array: np.ndarray) -> None:
+    buffer = io.BytesIO()
+    np.save(buffer, array)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def prepare(dataset: str, options: dict[str, str], overrides: list[str], out=sys.stdout) -> dict:
+    """Run the four steps; returns ``{problems, samples, class_frequencies, downsampled}`` (problems stop early)."""
+    dm = load_datamodule(dataset, overrides)
+    splits = tuple(options["splits"].split(",")) if "splits" in options else tuple(
+        dict.fromkeys(("train", "val", dm.test_on)))
+    unknown = [s for s in splits if s not in SPLITS]
+    if unknown:
+        raise ConfigError(f"splits={options['splits']!r}: unknown split(s) {unknown}; expected {SPLITS}")
+    print(f"occbench.prepare: checking {dm.root} ({dataset}; splits {', '.join(splits)})", file=out)
+    problems = dm.problems(deep=True, splits=splits)
+    if problems:
+        print(f"{len(problems)} problem(s):", file=out)
+        for line in problems:
+            print(f"  - {line}", file=out)
+        return {"problems": problems}
+
+    samples = {split: len(dm.index(split, rebuild=True)) for split in splits}
+    for split, count in samples.items():
+        print(f"  {split}: {count} samples (index {dm.index_path(split)})", file=out)
+
+    label_scale = int(getattr(getattr(dm, "reader", None), "label_scale", 1))
+    default = [label_scale] if label_scale > 1 else []
+    factors = [int(f) for f in options["downsample"].split(",") if f] if "downsample" in options else default
+    written = 0
+    if factors:
+        if not hasattr(dm, "full_labels"):
+            raise ConfigError(f"downsample={options.get('downsample')}: {dataset} has no downsampled label files")
+        rule = dm.reader.label_rule
+        table = dm.reader.table
+        for split in splits:
+            if not dm.needs_labels(split):
+                continue
+            for record in dm.index(split):
+                full = dm.full_labels(record)
+                for factor in factors:
+                    save_npy(dm.downsampled_label_path(record, factor),
+                             downsample_labels(full, factor, rule, table.empty_index or 0, table.ignore_index))
+                    written += 1
+        print(f"  downsampled labels 1:{', 1:'.join(map(str, factors))} ({rule}): {written} files under "
+              f"{dm.cache_dir / 'labels'}", file=out)
+
+    counts = dm.compute_frequencies(dm.reader.table.num_classes)
+    names = dm.reader.table.names
+    print(f"  class voxel counts (train, {dm.stats_path()}):", file=out)
+    print("    " + ", ".join(f"{name} {int(count)}" for name, count in zip(names, counts, strict=True)), file=out)
+    return {"problems": [], "samples": samples, "class_frequencies": counts.tolist(), "downsampled": written}
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        dataset, options, overrides = parse_args(sys.argv[1:] if argv is None else argv)
+        result = prepare(dataset, options, overrides)
+    except OccbenchError as error:
+        print(f"occbench: error: {error}", file=sys.stderr)
+        return 2
+    return 2 if result["problems"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
