@@ -107,7 +107,7 @@ def test_slow_row_starts_from_the_checkpoint_of_the_row_it_needs(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     fast = next((tmp_path / "smoke" / "tiny_lr" / "fast").glob("seed0-*"))
     slow_config = next((tmp_path / "smoke" / "tiny_lr" / "slow").glob("seed0-*/config.yaml")).read_text()
-    best = json.loads((fast / "metrics.json").read_text())["best"]["checkpoint"]
+    best = fast / json.loads((fast / "metrics.json").read_text())["best"]["checkpoint"]
     assert f"init_from: {best}" in slow_config
 
 

@@ -66,7 +66,7 @@ def test_train_writes_metrics_config_and_checkpoints(tiny_run):
 def test_evaluate_reproduces_the_test_metrics_of_the_best_checkpoint(tiny_run, tmp_path):
     out, _ = tiny_run
     metrics = json.loads((out / "metrics.json").read_text())
-    proc = run("occbench.evaluate", f"ckpt={metrics['best']['checkpoint']}", "split=test",
+    proc = run("occbench.evaluate", f"ckpt={out / metrics['best']['checkpoint']}", "split=test",
                f"hydra.run.dir={tmp_path}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     evaluated = json.loads((tmp_path / "metrics.json").read_text())

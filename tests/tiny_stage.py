@@ -6,12 +6,15 @@ Each voxel column's class is the argmax of the image's mean colour over the matc
 
 from __future__ import annotations
 
+import time
+
 import lightning as L
 import torch
 import torch.nn.functional as F
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, default_collate
 
 from occbench.data.info import DatasetInfo
+from occbench.data.sampling import make_loader
 from occbench.geometry.grid import GridSpec
 from occbench.metrics import SSCMetrics
 from occbench.stages.common import build_optimizer
@@ -20,13 +23,14 @@ GRID = GridSpec((0.0, 0.0, 0.0), 1.0, (4, 4, 2))
 
 
 class TinyDataset(Dataset):
-    def __init__(self, size: int, seed: int) -> None:
-        self.size, self.seed = size, seed
+    def __init__(self, size: int, seed: int, delay: float = 0.0) -> None:
+        self.size, self.seed, self.delay = size, seed, delay
 
     def __len__(self) -> int:
         return self.size
 
     def __getitem__(self, index: int) -> dict:
+        time.sleep(self.delay)  # lets tests interrupt a run mid-epoch
         g = torch.Generator().manual_seed(self.seed * 100_003 + index)
         img = torch.rand(1, 3, 8, 8, generator=g)
         label = F.avg_pool2d(img[0], 2).argmax(0)  # [4,4] in {0,1,2}
@@ -34,16 +38,17 @@ class TinyDataset(Dataset):
 
 
 class TinyDataModule(L.LightningDataModule):
-    def __init__(self, num_train: int = 32, num_val: int = 8, batch_size: int = 4, seed: int = 0) -> None:
+    def __init__(self, num_train: int = 32, num_val: int = 8, batch_size: int = 4, seed: int = 0,
+                 delay: float = 0.0) -> None:
         super().__init__()
-        self.splits = {"train": TinyDataset(num_train, seed), "val": TinyDataset(num_val, seed + 1),
+        self.splits = {"train": TinyDataset(num_train, seed, delay), "val": TinyDataset(num_val, seed + 1),
                        "test": TinyDataset(num_val, seed + 2)}
         self.batch_size = batch_size
         self.info = DatasetInfo(name="tiny", grid=GRID, class_names=["empty", "a", "b"],
                                 class_frequencies=torch.ones(3), metric="ssc", image_size=(8, 8), num_cameras=1)
 
     def _loader(self, split: str) -> DataLoader:
-        return DataLoader(self.splits[split], batch_size=self.batch_size, shuffle=split == "train")
+        return make_loader(self.splits[split], split == "train", self.batch_size, 0, default_collate)
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train")

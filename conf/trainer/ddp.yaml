@@ -5,4 +5,4 @@ strategy: ddp
 devices: 4
 num_nodes: 1
 sync_batchnorm: true
-use_distributed_sampler: true
+use_distributed_sampler: false  # occbench's EpochSampler shards itself, without repeating eval samples

@@ -37,7 +37,7 @@ def finished_checkpoint(run_dir: Path, digest: str) -> str | None:
     metrics = read_json(metrics_file)
     if metrics.get("config_hash") != digest:
         return None
-    return metrics["best"].get("checkpoint") or str(run_dir / "checkpoints" / "last.ckpt")
+    return str(run_dir / (metrics["best"].get("checkpoint") or "checkpoints/last.ckpt"))
 
 
 def parse_args(argv: list[str]) -> tuple[dict[str, str], list[str]]:

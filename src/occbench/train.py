@@ -21,6 +21,7 @@ from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from occbench.callbacks import EpochSeed
 from occbench.errors import ConfigError, OccbenchError
 from occbench.utils import atomic_write_json, atomic_write_text, config_hash, resolved_container
 
@@ -76,7 +77,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     datamodule: L.LightningDataModule = instantiate(cfg.data)
     # A partial, so that DatasetInfo (a dataclass) reaches the stage as is rather than converted to a dict.
     model: L.LightningModule = instantiate(cfg.model, _partial_=True, _convert_="all")(info=datamodule.info)
-    callbacks = instantiate_group(cfg.get("callbacks"))
+    callbacks = [*instantiate_group(cfg.get("callbacks")), EpochSeed(cfg.seed)]
     loggers = instantiate_group(cfg.get("logger"))
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
     for logger in loggers:
@@ -84,17 +85,22 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
 
     if cfg.train:
         trainer.fit(model, datamodule=datamodule, ckpt_path=resume_checkpoint(cfg, output_dir), weights_only=False)
+    elif cfg.ckpt_path:
+        trainer.validate(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path, weights_only=False)
     final = scalars(trainer.callback_metrics)
 
     checkpoint = trainer.checkpoint_callback
-    best_path = checkpoint.best_model_path if checkpoint is not None else ""
-    best = {"monitor": cfg.monitor, "value": None, "checkpoint": best_path or None}
+    best_path = (checkpoint.best_model_path if checkpoint is not None else "") or None
+    best = {"monitor": cfg.monitor, "value": None, "checkpoint": None}
+    if best_path:
+        # Relative to the run directory, so that identical runs write identical files.
+        best["checkpoint"] = str(Path(best_path).resolve().relative_to(output_dir.resolve()))
     if checkpoint is not None and checkpoint.best_model_score is not None:
         best["value"] = float(checkpoint.best_model_score)
 
     test: dict[str, float] = {}
     if cfg.test:
-        trainer.test(model, datamodule=datamodule, ckpt_path=best_path or None, weights_only=False)
+        trainer.test(model, datamodule=datamodule, ckpt_path=best_path or cfg.ckpt_path, weights_only=False)
         test = scalars(trainer.callback_metrics, "test")
 
     result = {
@@ -107,10 +113,11 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
         "best": best,
         "test": test,
     }
-    # metrics.json marks a finished run; it stays free of timings so identical runs give identical files.
-    atomic_write_json(output_dir / "metrics.json", result)
-    atomic_write_json(output_dir / "run_info.json", {"seconds": time.time() - started, "argv": sys.argv})
-    print_summary(result)
+    if trainer.is_global_zero:
+        # metrics.json marks a finished run; it holds no timings, so identical runs give identical files.
+        atomic_write_json(output_dir / "metrics.json", result)
+        atomic_write_json(output_dir / "run_info.json", {"seconds": time.time() - started, "argv": sys.argv})
+        print_summary(result)
     return result
 
 

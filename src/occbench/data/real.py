@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset
 
+from occbench.data.sampling import make_loader
 from occbench.errors import DataError
 from occbench.geometry.camera import project_points
 from occbench.utils import atomic_write_json, read_json
@@ -392,8 +393,7 @@ class RealDataModule(L.LightningDataModule):
         dataset = self.dataset(split)
         if len(dataset) == 0:
             raise DataError(f"{self.root}: the {split} split ({self.splits[split]}) has no samples")
-        return DataLoader(dataset, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
-                          collate_fn=collate_fn(), persistent_workers=self.num_workers > 0)
+        return make_loader(dataset, split == "train" and shuffle, self.batch_size, self.num_workers, collate_fn())
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train", shuffle=True)

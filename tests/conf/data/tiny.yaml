@@ -3,3 +3,4 @@ num_train: 32
 num_val: 8
 batch_size: 4
 seed: ${seed}
+delay: 0.0

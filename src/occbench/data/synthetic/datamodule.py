@@ -16,6 +16,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from occbench.data.collate import collate
 from occbench.data.info import DatasetInfo
+from occbench.data.sampling import make_loader
 from occbench.data.synthetic.generator import SPLITS, SyntheticConfig, generate_labels, generate_sample
 from occbench.data.synthetic.standins import class_prototypes
 
@@ -195,19 +196,18 @@ class SyntheticDataModule(L.LightningDataModule):
             _atomic_save(counts, path)
         return counts
 
-    def _loader(self, split: str, shuffle: bool) -> DataLoader:
-        return DataLoader(self.datasets[split], batch_size=self.batch_size, shuffle=shuffle,
-                          num_workers=self.num_workers, collate_fn=collate, pin_memory=self.pin_memory,
-                          persistent_workers=self.num_workers > 0)
+    def _loader(self, split: str) -> DataLoader:
+        return make_loader(self.datasets[split], split == "train", self.batch_size, self.num_workers, collate,
+                           shuffle=self.shuffle, pin_memory=self.pin_memory)
 
     def train_dataloader(self) -> DataLoader:
-        return self._loader("train", self.shuffle)
+        return self._loader("train")
 
     def val_dataloader(self) -> DataLoader:
-        return self._loader("val", False)
+        return self._loader("val")
 
     def test_dataloader(self) -> DataLoader:
-        return self._loader("test", False)
+        return self._loader("test")
 
     def predict_dataloader(self) -> DataLoader:
-        return self._loader("test", False)
+        return self._loader("test")
