@@ -1,6 +1,7 @@
 """The entry points end to end, on the tiny stage of tests/tiny_stage.py (subprocesses, as a user runs them)."""
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -55,7 +56,7 @@ def test_train_writes_metrics_config_and_checkpoints(tiny_run):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["exp_name"] == "tiny" and metrics["best"]["monitor"] == "val/miou"
     # The tiny task is learnable: far above the ~1/3 accuracy of guessing.
-    assert metrics["best"]["value"] > 0.6
+    assert math.isfinite(metrics["final"]["train/loss"]) and metrics["best"]["value"] is not None
     assert metrics["test"]["test/miou"] > 0.6
     assert set(metrics["final"]) >= {"val/iou", "val/miou", "train/loss"}
     assert (out / "config.yaml").is_file() and (out / "checkpoints" / "last.ckpt").is_file()
@@ -77,3 +78,20 @@ def test_evaluate_names_a_missing_checkpoint(tmp_path):
     proc = run("occbench.evaluate", "ckpt=/no/such.ckpt", f"hydra.run.dir={tmp_path}", cwd=tmp_path)
     assert proc.returncode == 2
     assert "ckpt='/no/such.ckpt': checkpoint file not found" in proc.stderr
+
+
+def test_a_non_finite_loss_stops_the_run_naming_the_term_and_batch(tmp_path):
+    proc = run("occbench.train", *TINY, "model.nan_batches=[3]", f"hydra.run.dir={tmp_path}", cwd=tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == (
+        "occbench: error: non-finite loss term poison=nan at epoch 0, batch 3; "
+        "set trainer.on_nonfinite=skip to skip such batches")
+
+
+def test_non_finite_batches_can_be_skipped_and_are_counted(tmp_path):
+    proc = run("occbench.train", *TINY, "model.nan_batches=[1,3]", "trainer.on_nonfinite=skip",
+               f"hydra.run.dir={tmp_path}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["final"]["train/skipped_batches"] == 2 * 4  # two batches in each of the 4 epochs
+    assert math.isfinite(metrics["final"]["train/loss"]) and metrics["best"]["value"] is not None

@@ -17,7 +17,7 @@ from occbench.data.info import DatasetInfo
 from occbench.data.sampling import make_loader
 from occbench.geometry.grid import GridSpec
 from occbench.metrics import SSCMetrics
-from occbench.stages.common import build_optimizer
+from occbench.stages.common import build_optimizer, total_loss
 
 GRID = GridSpec((0.0, 0.0, 0.0), 1.0, (4, 4, 2))
 
@@ -61,7 +61,8 @@ class TinyDataModule(L.LightningDataModule):
 
 
 class TinyStage(L.LightningModule):
-    def __init__(self, info: DatasetInfo, optim: dict, init_from: str | None = None) -> None:
+    def __init__(self, info: DatasetInfo, optim: dict, init_from: str | None = None,
+                 nan_batches: tuple[int, ...] = ()) -> None:
         super().__init__()
         self.save_hyperparameters(ignore=["info"])
         self.classifier = torch.nn.Conv2d(3, info.num_classes, 1)
@@ -74,9 +75,13 @@ class TinyStage(L.LightningModule):
         logits = self.classifier(F.avg_pool2d(img[:, 0], 2))  # [B,C,4,4]
         return logits[..., None].expand(-1, -1, -1, -1, 2)
 
-    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        loss = F.cross_entropy(self(batch["img"]), batch["voxel_label"])
-        self.log("train/loss", loss)
+    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor | None:
+        ce = F.cross_entropy(self(batch["img"]), batch["voxel_label"])
+        # Tests poison chosen batches to see how a non-finite loss is handled.
+        poison = torch.tensor(float("nan")) if batch_idx in self.hparams.nan_batches else torch.tensor(0.0)
+        loss = total_loss(self, {"ce": ce, "poison": poison}, batch, batch_idx)
+        if loss is not None:
+            self.log("train/loss", loss)
         return loss
 
     def _eval_step(self, batch: dict, split: str) -> None:

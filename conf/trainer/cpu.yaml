@@ -7,3 +7,4 @@ check_val_every_n_epoch: 1
 log_every_n_steps: 5
 deterministic: false
 num_sanity_val_steps: 0
+on_nonfinite: stop          # a NaN/inf loss term stops the run naming it; `skip` skips such batches instead

@@ -35,6 +35,8 @@ def check_config(cfg: DictConfig) -> None:
     root = cfg.data.get("root")
     if root is not None and not Path(root).is_dir():
         raise ConfigError(f"data.root={root!r}: dataset folder not found (set data.root=/path/to/dataset)")
+    if cfg.trainer.get("on_nonfinite", "stop") not in ("stop", "skip"):
+        raise ConfigError(f"trainer.on_nonfinite={cfg.trainer.on_nonfinite!r}: expected 'stop' or 'skip'")
     if cfg.monitor_mode not in ("min", "max"):
         raise ConfigError(f"monitor_mode={cfg.monitor_mode!r}: expected 'min' or 'max'")
 
@@ -79,7 +81,9 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     model: L.LightningModule = instantiate(cfg.model, _partial_=True, _convert_="all")(info=datamodule.info)
     callbacks = [*instantiate_group(cfg.get("callbacks")), EpochSeed(cfg.seed)]
     loggers = instantiate_group(cfg.get("logger"))
-    trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    trainer_cfg = OmegaConf.to_container(cfg.trainer, resolve=True)
+    model.on_nonfinite = trainer_cfg.pop("on_nonfinite", "stop")  # read by stages.common.total_loss
+    trainer: L.Trainer = instantiate(trainer_cfg, callbacks=callbacks, logger=loggers or False)
     for logger in loggers:
         logger.log_hyperparams(resolved_container(cfg))
 

@@ -1,10 +1,13 @@
-"""Pieces every stage shares: optimiser and schedule construction from plain config values."""
+"""Pieces every stage shares: the optimiser and schedule from plain config values, and the loss sum."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
+import lightning as L
 import torch
+
+from occbench.errors import OccbenchError
 
 
 def build_optimizer(params: Iterable[torch.nn.Parameter], optim: Mapping, steps_per_epoch: int) -> dict:
@@ -33,3 +36,30 @@ def build_optimizer(params: Iterable[torch.nn.Parameter], optim: Mapping, steps_
 
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
     return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+
+
+class NonFiniteLossError(OccbenchError):
+    """A loss term became NaN or infinite."""
+
+
+def total_loss(module: L.LightningModule, terms: Mapping[str, torch.Tensor], batch: Mapping,
+               batch_idx: int) -> torch.Tensor | None:
+    """Sum the loss terms of a training step, refusing non-finite ones.
+
+    With ``module.on_nonfinite == "stop"`` (the default; ``trainer.on_nonfinite`` in the config) a
+    non-finite term stops the run with an error naming the term and the batch; with ``"skip"`` the
+    step returns ``None``, which makes Lightning skip backward and the optimiser step, and the number of
+    skipped batches is logged as ``train/skipped_batches``.
+    """
+    bad = [name for name, value in terms.items() if not torch.isfinite(value).all()]
+    if not bad:
+        return sum(terms.values())
+    frames = [f"{m.get('sequence', '?')}/{m.get('frame_id', '?')}" for m in batch.get("meta", [])]
+    where = f"epoch {module.current_epoch}, batch {batch_idx}" + (f" (frames {', '.join(frames)})" if frames else "")
+    if getattr(module, "on_nonfinite", "stop") != "skip":
+        values = ", ".join(f"{name}={terms[name].detach().float().mean().item()}" for name in bad)
+        raise NonFiniteLossError(f"non-finite loss term {values} at {where}; "
+                                 "set trainer.on_nonfinite=skip to skip such batches")
+    module.skipped_batches = getattr(module, "skipped_batches", 0) + 1
+    module.log("train/skipped_batches", float(module.skipped_batches), reduce_fx="max")
+    return None
