@@ -1,0 +1,148 @@
+"""Stage 2 of VisHall3D: OcclusionMAE on top of a VisFrontierNet (loaded, frozen or joint, or from scratch)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from occbench.data.info import DatasetInfo
+from occbench.geometry.visibility import VISIBLE
+from occbench.models.occlusion_mae import OcclusionMAE
+from occbench.stages.visfrontier import VisFrontierStage
+
+
+def _names(keys: Sequence[str], limit: int = 8) -> str:
+    keys = sorted(keys)
+    return ", ".join(keys[:limit]) + (f" … (+{len(keys) - limit} more)" if len(keys) > limit else "")
+
+
+def load_stage1_state(path: str | Path, net: nn.Module, prefix: str = "net.") -> dict[str, torch.Tensor]:
+    """Read a VisFrontierStage checkpoint and check it fits ``net``.
+
+    Args:
+        path: a Lightning checkpoint written by :class:`VisFrontierStage`.
+        net: the VisFrontierNet the weights are for.
+        prefix: the module name of the network inside the checkpoint's ``state_dict``.
+
+    Returns:
+        ``net``'s state dict from the checkpoint.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: a checkpoint of another stage, or keys missing, unexpected or of another shape (named).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"stage-1 checkpoint {path} does not exist")
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    stage = ckpt.get("occbench_stage") if isinstance(ckpt, dict) else None
+    if stage != VisFrontierStage.STAGE:
+        raise ValueError(f"{path} is not a VisFrontierStage checkpoint (its stage is {stage!r}, expected "
+                         f"{VisFrontierStage.STAGE!r})")
+    state = {k[len(prefix):]: v for k, v in ckpt["state_dict"].items() if k.startswith(prefix)}
+    expected = net.state_dict()
+    missing = set(expected) - set(state)
+    unexpected = set(state) - set(expected)
+    shapes = [f"{k} {tuple(state[k].shape)} vs {tuple(expected[k].shape)}"
+              for k in sorted(set(state) & set(expected)) if state[k].shape != expected[k].shape]
+    if missing or unexpected or shapes:
+        problems = []
+        if missing:
+            problems.append(f"missing keys: {_names(missing)}")
+        if unexpected:
+            problems.append(f"unexpected keys: {_names(unexpected)}")
+        if shapes:
+            problems.append(f"shape mismatches (checkpoint vs model): {_names(shapes)}")
+        raise ValueError(f"stage-1 checkpoint {path} does not match this VisFrontierNet configuration; "
+                         + "; ".join(problems))
+    return state
+
+
+class OcclusionMAEStage(VisFrontierStage):
+    """VisFrontierNet (stage 1, supervised on its visible set) + OcclusionMAE (supervised on the whole grid).
+
+    ``stage1_ckpt`` loads stage 1 from a VisFrontierStage checkpoint (checked, at the start of fitting);
+    ``joint`` keeps training it (with its visible-set losses, weighted by ``stage1_loss_weight``), otherwise
+    it is frozen (eval mode, no gradients). ``stage1_ckpt=None`` trains both from scratch in one run.
+    ``omae=False`` drops OcclusionMAE: the single stage-1 head then predicts and is supervised on the
+    whole grid, exactly as :class:`VisFrontierStage`.
+
+    Args:
+        info: the datamodule's :class:`DatasetInfo`.
+        omae: use OcclusionMAE.
+        denoise, max_shift, noise_axes, coherent_columns, fuse, embed_dim, unet_cond: :class:`OcclusionMAE`
+            arguments.
+        mae_channels: OcclusionMAE width (``None``: the stage-1 ``channels``).
+        mae_unet_levels: resolutions of its 3-D U-Net.
+        mae_channel_mults: the U-Net's width multipliers per level (``None``: 1, 2, 4, ...).
+        joint: train stage 1 together with OcclusionMAE.
+        stage1_ckpt: VisFrontierStage checkpoint or ``None``.
+        stage1_loss_weight: weight of the stage-1 losses when stage 1 trains.
+        frontier: every :class:`VisFrontierStage` argument (``visible_only`` is implied by ``omae``).
+    """
+
+    STAGE = "occlusion_mae"
+
+    def __init__(self, info: DatasetInfo, *, omae: bool = True, denoise: bool = True, max_shift: int = 3,
+                 noise_axes: Sequence[int] = (0, 1), coherent_columns: bool = True, fuse: str = "concat",
+                 mae_channels: int | None = None, embed_dim: int = 8, mae_unet_levels: int = 3,
+                 mae_channel_mults: Sequence[int] | None = None,
+                 unet_cond: bool = False, joint: bool = True, stage1_ckpt: str | None = None,
+                 stage1_loss_weight: float = 1.0, **frontier) -> None:
+        frontier.pop("visible_only", None)
+        super().__init__(info, visible_only=omae, **frontier)
+        if not joint and stage1_ckpt is None:
+            raise ValueError("joint=false freezes stage 1, which needs stage1_ckpt (a VisFrontierStage checkpoint)")
+        if not joint and not omae:
+            raise ValueError("joint=false and omae=false leave nothing to train")
+        self.mae = (OcclusionMAE(info.num_classes, self.net.channels, mae_channels or self.net.channels,
+                                 self.net.stride, max_shift=max_shift, denoise=denoise,
+                                 noise_axes=tuple(noise_axes), coherent_columns=coherent_columns, fuse=fuse,
+                                 embed_dim=embed_dim, unet_levels=mae_unet_levels,
+                                 unet_channel_mults=mae_channel_mults, unet_cond=unet_cond,
+                                 empty_index=info.empty_index)
+                    if omae else None)
+        if not joint:
+            self.net.requires_grad_(False)
+        self._stage1_loaded = False
+
+    def setup(self, stage: str) -> None:
+        # Loaded when fitting only: evaluation restores every weight from this stage's own checkpoint.
+        if stage == "fit" and self.hparams.stage1_ckpt and not self._stage1_loaded:
+            self.net.load_state_dict(load_stage1_state(self.hparams.stage1_ckpt, self.net))
+            self._stage1_loaded = True
+
+    def train(self, mode: bool = True) -> OcclusionMAEStage:
+        super().train(mode)
+        if not self.hparams.joint:
+            self.net.eval()
+        return self
+
+    def forward(self, batch: Mapping) -> dict[str, torch.Tensor]:
+        """Stage-1 outputs (``stage1_logits``, ``visibility``, ``expected_depth``, ...) and the final ``logits``."""
+        with torch.set_grad_enabled(torch.is_grad_enabled() and bool(self.hparams.joint)):
+            out = self.frontier(batch)
+        if self.mae is None:
+            return out
+        out["stage1_logits"] = out.pop("logits")
+        visible = out["visibility"] == VISIBLE
+        labels = out["stage1_logits"].detach().argmax(1)
+        labels = torch.where(visible, labels, torch.full_like(labels, self.mae.mask_token))
+        mae = self.mae(labels, out["features"])
+        out.update(logits=mae["logits"], noise_level=mae["level"])
+        return out
+
+    def compute_losses(self, batch: Mapping, out: Mapping) -> dict[str, torch.Tensor]:
+        if self.mae is None:
+            return super().compute_losses(batch, out)
+        target = batch["voxel_label"]
+        losses = self.ssc_losses(out["logits"], target, None)
+        if self.hparams.joint:
+            weight = self.hparams.stage1_loss_weight
+            stage1 = self.ssc_losses(out["stage1_logits"], target, out["visibility"] == VISIBLE, "stage1_")
+            losses.update({k: weight * v for k, v in stage1.items()})
+            losses.update(self.depth_loss(out, batch))
+        return losses

@@ -1,0 +1,167 @@
+"""Stage 1 of VisHall3D (VisFrontierNet), or the whole single-stage model of the baseline rows."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import lightning as L
+import torch
+
+from occbench.data.info import DatasetInfo
+from occbench.geometry.visibility import VISIBLE
+from occbench.losses.depth import depth_distribution_loss
+from occbench.losses.ssc import class_weights, geo_scal_loss, sem_scal_loss, ssc_ce_loss
+from occbench.models.visfrontier import VisFrontierNet
+from occbench.stages.common import build_optimizer
+from occbench.stages.ssc_eval import SSCEvaluator, log_ssc_images
+
+DEFAULT_OPTIM = {"lr": 1e-4, "weight_decay": 1e-4, "warmup_iters": 0, "milestones": [20, 25], "gamma": 0.1}
+
+
+class VisFrontierStage(L.LightningModule):
+    """Train and evaluate :class:`~occbench.models.visfrontier.VisFrontierNet` on SSC labels.
+
+    Losses: class-weighted CE (``1/ln(f+0.001)``), MonoScene's ``sem_scal`` and ``geo_scal``, and the depth
+    consistency KL between ``Dp`` and ``D`` (``depth_loss_weight``). With ``visible_only`` (stage 1 of a
+    two-stage run) the head is masked and supervised on the visible set only; otherwise the single head
+    predicts and is supervised on the whole grid.
+
+    Args:
+        info: the datamodule's :class:`DatasetInfo` (grid, classes, image size; mono: one camera).
+        backbone, neck, stride, channels, feat_stride, depth_bins, depth_min, depth_max, theta_a, visibility,
+            udf, udf_beta, udf_radius, hard_lifting, refine, refine_layers, refine_heads, refine_points,
+            refine_ffn, volume_net, unet_levels: :class:`VisFrontierNet` arguments.
+        visible_only: mask the head and the supervision to the visible set.
+        ce_weight, sem_scal_weight, geo_scal_weight, depth_loss_weight: loss weights.
+        depth_sigma: std (m) of the Gaussian depth target of the KL (``None``: one-hot bins).
+        optim: ``lr``, ``weight_decay``, ``warmup_iters``, ``milestones``, ``gamma`` (see ``build_optimizer``).
+        log_images: TensorBoard images of the first validation batch every epoch.
+    """
+
+    STAGE = "visfrontier"
+
+    def __init__(self, info: DatasetInfo, *, backbone: Mapping | None = None, neck: Mapping | None = None,
+                 stride: int = 4, channels: int = 64, feat_stride: int = 8, depth_bins: int = 128,
+                 depth_min: float = 0.0, depth_max: float = 51.2, theta_a: float = 3.5,
+                 visibility: str = "occlusion_aware", udf: bool = True, udf_beta: float = 10.0,
+                 udf_radius: float = 1.0, hard_lifting: str = "project", refine: bool = True,
+                 refine_layers: int = 3, refine_heads: int = 4, refine_points: int = 4, refine_ffn: int = 256,
+                 volume_net: str = "convs", unet_levels: int = 3, visible_only: bool = False,
+                 ce_weight: float = 1.0, sem_scal_weight: float = 1.0, geo_scal_weight: float = 1.0,
+                 depth_loss_weight: float = 1e-3, depth_sigma: float | None = 0.5, optim: Mapping | None = None,
+                 log_images: bool = True) -> None:
+        super().__init__()
+        self.save_hyperparameters(ignore=["info"])
+        if info.metric != "ssc" or info.empty_index is None:
+            raise ValueError(f"VisHall3D needs an SSC dataset with an empty class, got {info.name!r} "
+                             f"(metric={info.metric!r}, empty_index={info.empty_index})")
+        if info.num_cameras != 1:
+            raise ValueError(f"VisHall3D is monocular; dataset {info.name!r} has {info.num_cameras} cameras")
+        self.info = info
+        self.net = VisFrontierNet(
+            info.num_classes, info.grid, tuple(info.image_size), empty_index=info.empty_index, stride=stride,
+            channels=channels, feat_stride=feat_stride, backbone=backbone, neck=neck, depth_bins=depth_bins,
+            depth_min=depth_min, depth_max=depth_max, theta_a=theta_a, visibility=visibility, udf=udf,
+            udf_beta=udf_beta, udf_radius=udf_radius, hard_lifting=hard_lifting, refine=refine,
+            refine_layers=refine_layers, refine_heads=refine_heads, refine_points=refine_points,
+            refine_ffn=refine_ffn, volume_net=volume_net, unet_levels=unet_levels)
+        # A class absent from the training split (count 0) is never a target, so its weight is never used.
+        weight = class_weights(info.class_frequencies.float().clamp(min=1.0))
+        self.register_buffer("class_weight", weight, persistent=False)
+        gt_vis = "visibility" in info.keys
+        self.val_eval = SSCEvaluator(info.num_classes, info.class_names, info.empty_index, info.ignore_index, gt_vis)
+        self.test_eval = SSCEvaluator(info.num_classes, info.class_names, info.empty_index, info.ignore_index,
+                                      gt_vis)
+
+    # ----------------------------------------------------------------------------------------- model
+    def frontier(self, batch: Mapping) -> dict[str, torch.Tensor]:
+        """Run VisFrontierNet on a mono batch (``img [B,1,3,H,W]``, ``K``, ``cam_from_ego``, ``depth [B,1,H,W]``)."""
+        for key in ("img", "K", "cam_from_ego", "depth"):
+            if key not in batch:
+                raise KeyError(f"VisHall3D needs batch key {key!r}; got {sorted(k for k in batch if k != 'meta')}")
+        if batch["img"].dim() != 5 or batch["img"].shape[1] != 1:
+            raise ValueError(f"expected a mono batch img [B,1,3,H,W], got {tuple(batch['img'].shape)}")
+        return self.net(batch["img"][:, 0], batch["K"][:, 0], batch["cam_from_ego"][:, 0], batch["depth"][:, 0],
+                        mask_invisible=self.hparams.visible_only)
+
+    def forward(self, batch: Mapping) -> dict[str, torch.Tensor]:
+        """Predictions: ``logits [B,C,X,Y,Z]`` (the final ones), ``visibility``, ``expected_depth``, ..."""
+        return self.frontier(batch)
+
+    # ---------------------------------------------------------------------------------------- losses
+    def ssc_losses(self, logits: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None,
+                   prefix: str = "") -> dict[str, torch.Tensor]:
+        """Weighted CE, sem_scal and geo_scal (weights from the hparams) on ``mask`` (``None`` = whole grid)."""
+        hp, ignore = self.hparams, self.info.ignore_index
+        losses = {}
+        if hp.ce_weight:
+            losses[f"{prefix}ce"] = hp.ce_weight * ssc_ce_loss(logits, target, self.class_weight, ignore, mask)
+        if hp.sem_scal_weight:
+            losses[f"{prefix}sem_scal"] = hp.sem_scal_weight * sem_scal_loss(logits, target, ignore, mask)
+        if hp.geo_scal_weight:
+            losses[f"{prefix}geo_scal"] = hp.geo_scal_weight * geo_scal_loss(logits, target, self.info.empty_index,
+                                                                             ignore, mask)
+        return losses
+
+    def depth_loss(self, out: Mapping, batch: Mapping) -> dict[str, torch.Tensor]:
+        hp = self.hparams
+        if not hp.depth_loss_weight:
+            return {}
+        loss = depth_distribution_loss(out["depth_logits"], batch["depth"][:, 0].float(), hp.depth_min,
+                                       hp.depth_max, hp.depth_bins, hp.depth_sigma)
+        return {"depth": hp.depth_loss_weight * loss}
+
+    def compute_losses(self, batch: Mapping, out: Mapping) -> dict[str, torch.Tensor]:
+        mask = out["visibility"] == VISIBLE if self.hparams.visible_only else None
+        return {**self.ssc_losses(out["logits"], batch["voxel_label"], mask), **self.depth_loss(out, batch)}
+
+    def training_step(self, batch: Mapping, batch_idx: int) -> torch.Tensor:
+        losses = self.compute_losses(batch, self(batch))
+        for name, value in losses.items():
+            if not torch.isfinite(value):
+                raise FloatingPointError(f"non-finite training loss term {name!r}: {value.item()}")
+        total = sum(losses.values())
+        size = batch["voxel_label"].shape[0]
+        self.log("train/loss", total, prog_bar=True, batch_size=size)
+        self.log_dict({f"train/{k}": v.detach() for k, v in losses.items()}, batch_size=size)
+        return total
+
+    # ------------------------------------------------------------------------------------ evaluation
+    def _evaluate(self, batch: Mapping, batch_idx: int, evaluator: SSCEvaluator, tag: str) -> None:
+        out = self(batch)
+        pred = out["logits"].argmax(1)
+        target = batch["voxel_label"]
+        evaluator.update(pred, target, out["visibility"], out["expected_depth"], batch["depth"][:, 0],
+                         batch.get("visibility"))
+        if batch_idx == 0 and self.hparams.log_images and self.logger is not None:
+            log_ssc_images(self.logger, tag, self.global_step, batch["img"][0, 0], batch["depth"][0, 0],
+                           out["expected_depth"][0], pred[0], target[0], out["visibility"][0],
+                           self.info.class_names, self.hparams.depth_max, self.info.empty_index)
+
+    def _log_evaluation(self, evaluator: SSCEvaluator, tag: str) -> None:
+        self.log_dict({f"{tag}/{k}": v for k, v in evaluator.compute().items()}, prog_bar=False)
+        evaluator.reset()
+
+    def validation_step(self, batch: Mapping, batch_idx: int) -> None:
+        self._evaluate(batch, batch_idx, self.val_eval, "val")
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_evaluation(self.val_eval, "val")
+
+    def test_step(self, batch: Mapping, batch_idx: int) -> None:
+        self._evaluate(batch, batch_idx, self.test_eval, "test")
+
+    def on_test_epoch_end(self) -> None:
+        self._log_evaluation(self.test_eval, "test")
+
+    # ------------------------------------------------------------------------------------ optimiser
+    def configure_optimizers(self) -> dict:
+        optim = {**DEFAULT_OPTIM, **(self.hparams.optim or {})}
+        steps = self.trainer.estimated_stepping_batches
+        epochs = max(int(self.trainer.max_epochs or 1), 1)
+        steps_per_epoch = int(steps) // epochs if steps != float("inf") else 1
+        return build_optimizer(self.parameters(), optim, steps_per_epoch)
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        # Lets a later stage refuse a checkpoint of the wrong stage with a clear message.
+        checkpoint["occbench_stage"] = self.STAGE

@@ -1,0 +1,46 @@
+"""The VisHall3D experiment configs compose, carry every ablation knob, and build their stages."""
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+
+from occbench.stages.occlusion_mae import OcclusionMAEStage
+from occbench.stages.visfrontier import VisFrontierStage
+from test_vishall3d_stages import make_info
+
+CONF = str(Path(__file__).resolve().parents[1] / "conf")
+KNOBS = ("theta_a", "visibility", "udf", "udf_beta", "udf_radius", "refine", "refine_layers", "refine_heads",
+         "refine_points", "depth_bins", "depth_loss_weight", "stride", "backbone", "neck")
+MAE_KNOBS = ("omae", "denoise", "max_shift", "noise_axes", "joint", "stage1_ckpt", "fuse")
+
+
+def _compose(*overrides: str):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose("train", overrides=list(overrides))
+
+
+@pytest.mark.parametrize(("exp", "cls"), [("vishall3d", OcclusionMAEStage), ("vishall3d_baseline", VisFrontierStage),
+                                          ("vishall3d_stage1", VisFrontierStage)])
+def test_smoke_experiments_build(exp: str, cls: type) -> None:
+    cfg = _compose(f"+exp={exp}", "scale=smoke", "model.backbone.depth=18")
+    assert cfg.exp_name == exp and cfg.monitor.startswith("val/")
+    assert all(k in cfg.model for k in KNOBS)
+    if cls is OcclusionMAEStage:
+        assert all(k in cfg.model for k in MAE_KNOBS)
+    info = make_info()
+    stage = instantiate(cfg.model, _partial_=True, _convert_="all")(info=info)  # as occbench.train does
+    assert type(stage) is cls
+    assert stage.hparams.theta_a == 3.5 and stage.hparams.backbone["weights"] is None
+
+
+def test_paper_scale_values() -> None:
+    cfg = _compose("+exp=vishall3d", "scale=paper")
+    model = cfg.model
+    assert model.backbone.depth == 50 and model.stride == 4 and model.depth_bins == 128
+    assert model.depth_max == 51.2 and model.max_shift == 3 and model.udf_beta == 10.0 and model.udf_radius == 1.0
+    assert model.optim.lr == 1e-4 and model.optim.weight_decay == 1e-4
+    assert cfg.trainer.max_epochs == 30 and cfg.data.batch_size == 4
+    baseline = _compose("+exp=vishall3d_baseline", "scale=paper").model
+    assert not baseline.udf and not baseline.refine and baseline.volume_net == "unet"

@@ -1,0 +1,263 @@
+"""VisHall3D models and stages: shapes, masking, checkpoints, a few training steps, metrics and images."""
+
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import pytest
+import torch
+from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+
+from occbench.data.info import DatasetInfo
+from occbench.geometry.grid import GridSpec
+from occbench.geometry.visibility import OCCLUDED, OUT_OF_VIEW, VISIBLE
+from occbench.models.ssc_head import SSCHead
+from occbench.models.visfrontier import space_to_depth_3d
+from occbench.stages.occlusion_mae import OcclusionMAEStage, load_stage1_state
+from occbench.stages.ssc_eval import SSCEvaluator, log_ssc_images
+from occbench.stages.visfrontier import VisFrontierStage
+from occbench.viz.images import bev_semantic_map, colorize_labels
+
+NUM_CLASSES = 4
+TINY = {"backbone": {"depth": 18, "weights": None}, "neck": {"channels": 16}, "channels": 8, "stride": 2,
+        "depth_bins": 8, "refine_layers": 1, "refine_heads": 2, "refine_points": 2, "refine_ffn": 16,
+        "unet_levels": 2, "log_images": False}
+
+
+def make_info() -> DatasetInfo:
+    # 6.4 m ahead, ±3.2 m lateral, 1.6 m high, 0.4 m voxels.
+    grid = GridSpec((0.0, -3.2, -1.6), 0.4, (16, 16, 4))
+    return DatasetInfo(name="fake_mono", grid=grid, class_names=["empty", "road", "car", "building"],
+                       class_frequencies=torch.tensor([1e6, 1e5, 1e4, 1e5]), metric="ssc", image_size=(32, 96),
+                       num_cameras=1, keys=frozenset({"img", "K", "cam_from_ego", "depth", "voxel_label"}))
+
+
+def make_sample(info: DatasetInfo, seed: int) -> dict:
+    """A sample satisfying the data contract: camera at the ego origin looking along +x, labels whose classes
+    depend on position so that a few steps of training can fit them."""
+    gen = torch.Generator().manual_seed(seed)
+    h, w = info.image_size
+    K = torch.tensor([[48.0, 0.0, w / 2], [0.0, 48.0, h / 2], [0.0, 0.0, 1.0]])
+    cam_from_ego = torch.tensor([[0.0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1]])
+    labels = torch.zeros(info.grid.shape, dtype=torch.long)
+    labels[:, :, 0] = 1
+    labels[6:9, 4:8, 1] = 2
+    labels[:, 12:, 1:] = 3
+    labels[0, 0, 0] = 255
+    return {"img": torch.rand(1, 3, h, w, generator=gen), "K": K[None], "cam_from_ego": cam_from_ego[None],
+            "depth": 1 + 5 * torch.rand(1, h, w, generator=gen), "voxel_label": labels,
+            "meta": {"dataset": "fake", "frame_id": seed}}
+
+
+def make_batch(info: DatasetInfo, size: int = 2) -> dict:
+    samples = [make_sample(info, i) for i in range(size)]
+    batch = {k: torch.stack([s[k] for s in samples]) for k in samples[0] if k != "meta"}
+    batch["meta"] = [s["meta"] for s in samples]
+    return batch
+
+
+def test_space_to_depth_matches_loops() -> None:
+    x = torch.randn(2, 3, 4, 6, 2)
+    out = space_to_depth_3d(x, 2)
+    for c in range(3):
+        for i in range(2):
+            for j in range(2):
+                for k in range(2):
+                    assert torch.equal(out[:, ((c * 2 + i) * 2 + j) * 2 + k], x[:, c, i::2, j::2, k::2])
+
+
+def test_ssc_head_upsamples_and_masks() -> None:
+    head = SSCHead(8, NUM_CLASSES, stride=4, empty_index=0)
+    x = torch.randn(2, 8, 2, 3, 1)
+    mask = torch.rand(2, 8, 12, 4) > 0.5
+    logits = head(x, mask)
+    assert logits.shape == (2, NUM_CLASSES, 8, 12, 4)
+    assert (logits.argmax(1)[~mask] == 0).all()
+    assert torch.equal(logits.movedim(1, -1)[mask], head(x).movedim(1, -1)[mask])
+    with pytest.raises(ValueError, match="power of two"):
+        SSCHead(8, NUM_CLASSES, stride=3)
+
+
+@pytest.mark.parametrize("overrides", [{}, {"udf": False, "refine": False, "volume_net": "unet"},
+                                       {"udf": False, "hard_lifting": "depth", "visibility": "oov_only"}])
+def test_visfrontier_stage_forward_backward(overrides: dict) -> None:
+    torch.manual_seed(0)
+    info = make_info()
+    stage = VisFrontierStage(info, **TINY, **overrides)
+    batch = make_batch(info)
+    out = stage(batch)
+    assert out["logits"].shape == (2, NUM_CLASSES, 16, 16, 4)
+    assert out["features"].shape == (2, 8, 8, 8, 2)
+    assert out["depth_logits"].shape == (2, 8, 4, 12) and out["expected_depth"].shape == (2, 4, 12)
+    assert out["visibility"].shape == (2, 16, 16, 4) and out["visibility"].dtype == torch.uint8
+    losses = stage.compute_losses(batch, out)
+    assert set(losses) == {"ce", "sem_scal", "geo_scal", "depth"}
+    sum(losses.values()).backward()
+    assert stage.net.backbone.conv1.weight.grad is not None
+    assert stage.net.head.classifier[-1].weight.grad.abs().sum() > 0
+
+
+def test_visfrontier_visibility_of_hand_placed_voxels() -> None:
+    info = make_info()
+    stage = VisFrontierStage(info, **TINY, theta_a=0.5)
+    batch = make_batch(info, 1)
+    batch["depth"][:] = 2.0  # a wall 2 m ahead of the camera (ego x = 2)
+    vis = stage(batch)["visibility"][0]
+    # Centres: x = 0.4 i + 0.2, y = 0.4 j - 3.0, z = 0.4 k - 1.4; pixel u = 48·(-y)/x + 48, v = 48·(-z)/x + 16.
+    # (3, 8, 3): x = 1.4, y = 0.2, z = -0.2 → (u, v) = (41.1, 22.9) in the image, 1.4 < 2 + 0.5 → visible.
+    assert vis[3, 8, 3] == VISIBLE
+    # (8, 8, 3): x = 3.4 → (45.2, 18.8), 3.4 > 2.5 → occluded. (1, 0, 3): y = -3.0 at x = 0.6 → u = 288, out.
+    assert vis[8, 8, 3] == OCCLUDED and vis[1, 0, 3] == OUT_OF_VIEW
+    # (3, 8, 1): z = -1.0 → v = 50.3 below the 32-pixel image → out of view.
+    assert vis[3, 8, 1] == OUT_OF_VIEW
+
+
+def test_visible_only_stage_predicts_empty_outside_the_visible_set() -> None:
+    info = make_info()
+    stage = VisFrontierStage(info, **TINY, visible_only=True).eval()
+    with torch.no_grad():
+        out = stage(make_batch(info))
+    assert (out["logits"].argmax(1)[out["visibility"] != VISIBLE] == 0).all()
+
+
+def _checkpoint(stage: L.LightningModule, path: Path) -> Path:
+    ckpt = {"state_dict": stage.state_dict()}
+    stage.on_save_checkpoint(ckpt)
+    torch.save(ckpt, path)
+    return path
+
+
+def test_occlusion_mae_stage_forward_backward_and_frozen_stage1(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    info = make_info()
+    batch = make_batch(info)
+    stage = OcclusionMAEStage(info, **TINY)
+    out = stage(batch)
+    assert out["logits"].shape == out["stage1_logits"].shape == (2, NUM_CLASSES, 16, 16, 4)
+    losses = stage.compute_losses(batch, out)
+    assert {"ce", "stage1_ce", "depth"} <= set(losses)
+    sum(losses.values()).backward()
+    assert stage.net.backbone.conv1.weight.grad is not None and stage.mae.embed.weight.grad is not None
+
+    path = _checkpoint(VisFrontierStage(info, **TINY, visible_only=True), tmp_path / "stage1.ckpt")
+    frozen = OcclusionMAEStage(info, **TINY, joint=False, stage1_ckpt=str(path))
+    frozen.setup("fit")
+    reference = torch.load(path, weights_only=False)["state_dict"]
+    assert torch.equal(frozen.net.backbone.conv1.weight, reference["net.backbone.conv1.weight"])
+    frozen.train()
+    assert not frozen.net.training and frozen.mae.training
+    losses = frozen.compute_losses(batch, frozen(batch))
+    assert "stage1_ce" not in losses
+    sum(losses.values()).backward()
+    assert all(p.grad is None for p in frozen.net.parameters())
+    with pytest.raises(ValueError, match="stage1_ckpt"):
+        OcclusionMAEStage(info, **TINY, joint=False)
+
+
+def test_stage1_checkpoint_mismatch_names_the_keys(tmp_path: Path) -> None:
+    info = make_info()
+    wide = VisFrontierStage(info, **{**TINY, "channels": 16})
+    stage = OcclusionMAEStage(info, **TINY)
+    expected = stage.net.state_dict()
+    mismatched = sorted(k for k, v in wide.net.state_dict().items() if k in expected and v.shape != expected[k].shape)
+    with pytest.raises(ValueError, match="shape mismatches") as err:
+        load_stage1_state(_checkpoint(wide, tmp_path / "wide.ckpt"), stage.net)
+    assert mismatched[0] in str(err.value)
+
+    no_refine = VisFrontierStage(info, **{**TINY, "refine": False})
+    with pytest.raises(ValueError, match=r"missing keys: .*refiner") as err:
+        load_stage1_state(_checkpoint(no_refine, tmp_path / "norefine.ckpt"), stage.net)
+
+    with pytest.raises(ValueError, match="'occlusion_mae'"):
+        load_stage1_state(_checkpoint(stage, tmp_path / "stage2.ckpt"), stage.net)
+    with pytest.raises(FileNotFoundError):
+        load_stage1_state(tmp_path / "nothing.ckpt", stage.net)
+
+
+class _Samples(torch.utils.data.Dataset):
+    def __init__(self, info: DatasetInfo, n: int) -> None:
+        self.info, self.n = info, n
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i: int) -> dict:
+        return make_sample(self.info, i)
+
+
+def _collate(samples: list[dict]) -> dict:
+    batch = {k: torch.stack([s[k] for s in samples]) for k in samples[0] if k != "meta"}
+    batch["meta"] = [s["meta"] for s in samples]
+    return batch
+
+
+@pytest.mark.parametrize("cls", [VisFrontierStage, OcclusionMAEStage])
+def test_few_training_steps_log_metrics(cls: type, tmp_path: Path) -> None:
+    L.seed_everything(0)
+    info = make_info()
+    stage = cls(info, **{**TINY, "log_images": True}, optim={"lr": 1e-3, "weight_decay": 0.0})
+    loader = torch.utils.data.DataLoader(_Samples(info, 4), batch_size=2, collate_fn=_collate)
+    trainer = L.Trainer(max_epochs=2, limit_val_batches=1, accelerator="cpu", log_every_n_steps=1,
+                        logger=TensorBoardLogger(tmp_path), enable_checkpointing=False,
+                        enable_progress_bar=False, enable_model_summary=False)
+    trainer.fit(stage, loader, loader)
+    metrics = trainer.callback_metrics
+    for key in ("train/loss", "train/ce", "val/iou", "val/miou", "val/visible/iou", "val/occluded/miou",
+                "val/depth_abs_rel"):
+        assert key in metrics and torch.isfinite(metrics[key]), key
+    assert list(tmp_path.rglob("events.out.tfevents.*"))
+    trainer.save_checkpoint(tmp_path / "run.ckpt")
+    reloaded = cls.load_from_checkpoint(tmp_path / "run.ckpt", info=info, weights_only=False).eval()
+    batch = make_batch(info)
+    with torch.no_grad():
+        assert torch.allclose(reloaded(batch)["logits"], stage.eval()(batch)["logits"])
+
+
+def _iou(pred: np.ndarray, target: np.ndarray, cls: int) -> float:
+    tp = np.sum((pred == cls) & (target == cls))
+    return tp / (np.sum((pred == cls) | (target == cls)) + 1e-15)
+
+
+def test_evaluator_splits_match_numpy() -> None:
+    gen = torch.Generator().manual_seed(3)
+    pred = torch.randint(0, 3, (2, 6, 5, 4), generator=gen)
+    target = torch.randint(0, 3, (2, 6, 5, 4), generator=gen)
+    target[0, 0] = 255
+    visibility = torch.randint(0, 3, (2, 6, 5, 4), generator=gen).to(torch.uint8)
+    ev = SSCEvaluator(3, ["empty", "a", "b"])
+    ev.update(pred, target, visibility, torch.full((2, 2, 3), 4.0), torch.full((2, 4, 6), 5.0))
+    result = ev.compute()
+    for name, value in (("visible", VISIBLE), ("occluded", OCCLUDED), ("out_of_view", OUT_OF_VIEW), (None, None)):
+        keep = (target != 255) if value is None else (target != 255) & (visibility == value)
+        p, t = pred[keep].numpy(), target[keep].numpy()
+        occ_iou = np.sum((p > 0) & (t > 0)) / np.sum((p > 0) | (t > 0))
+        miou = np.mean([_iou(p, t, c) for c in (1, 2)])
+        prefix = "" if name is None else f"{name}/"
+        assert result[f"{prefix}iou"].item() == pytest.approx(occ_iou, abs=1e-6)
+        assert result[f"{prefix}miou"].item() == pytest.approx(miou, abs=1e-6)
+    assert result["depth_abs_rel"].item() == pytest.approx(0.2)
+    assert result["depth_rmse"].item() == pytest.approx(1.0)
+
+
+def test_bev_map_matches_loop_and_image_logging(tmp_path: Path) -> None:
+    gen = torch.Generator().manual_seed(4)
+    labels = torch.randint(0, 4, (5, 6, 3), generator=gen)
+    labels[labels == 3] = 0
+    labels[1, 2] = 255
+    bev = bev_semantic_map(labels, empty_index=0)
+    for x in range(5):
+        for y in range(6):
+            column = [int(v) for v in labels[x, y] if int(v) not in (0, 255)]
+            assert bev[4 - x, 5 - y] == (column[-1] if column else 0)
+    colors = torch.tensor([[0, 0, 0], [255, 0, 0]], dtype=torch.uint8)
+    image = colorize_labels(torch.tensor([[0, 1], [255, 1]]), colors)
+    assert image.shape == (3, 2, 2) and image[:, 1, 0].tolist() == [1.0, 1.0, 1.0] and image[0, 0, 1] == 1.0
+
+    args = ("val", 0, torch.rand(3, 8, 16), torch.rand(8, 16) * 10, torch.rand(2, 4) * 10, labels, labels,
+            torch.zeros(5, 6, 3, dtype=torch.uint8), ["empty", "a", "b", "c"], 10.0)
+    log_ssc_images(CSVLogger(tmp_path / "csv"), *args)  # not TensorBoard: nothing happens
+    tb = TensorBoardLogger(tmp_path / "tb")
+    log_ssc_images(tb, *args)
+    tb.experiment.flush()
+    assert list((tmp_path / "tb").rglob("events.out.tfevents.*"))
+    assert not list((tmp_path / "csv").rglob("*"))
