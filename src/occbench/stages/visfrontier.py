@@ -12,7 +12,7 @@ from occbench.geometry.visibility import VISIBLE
 from occbench.losses.depth import depth_distribution_loss
 from occbench.losses.ssc import class_weights, geo_scal_loss, sem_scal_loss, ssc_ce_loss
 from occbench.models.visfrontier import VisFrontierNet
-from occbench.stages.common import build_optimizer
+from occbench.stages.common import build_optimizer, total_loss
 from occbench.stages.ssc_eval import SSCEvaluator, log_ssc_images
 
 DEFAULT_OPTIM = {"lr": 1e-4, "weight_decay": 1e-4, "warmup_iters": 0, "milestones": [20, 25], "gamma": 0.1}
@@ -115,18 +115,22 @@ class VisFrontierStage(L.LightningModule):
         mask = out["visibility"] == VISIBLE if self.hparams.visible_only else None
         return {**self.ssc_losses(out["logits"], batch["voxel_label"], mask), **self.depth_loss(out, batch)}
 
-    def training_step(self, batch: Mapping, batch_idx: int) -> torch.Tensor:
+    def training_step(self, batch: Mapping, batch_idx: int) -> torch.Tensor | None:
         losses = self.compute_losses(batch, self(batch))
-        for name, value in losses.items():
-            if not torch.isfinite(value):
-                raise FloatingPointError(f"non-finite training loss term {name!r}: {value.item()}")
-        total = sum(losses.values())
+        total = total_loss(self, losses, batch, batch_idx)
+        if total is None:
+            return None
         size = batch["voxel_label"].shape[0]
         self.log("train/loss", total, prog_bar=True, batch_size=size)
         self.log_dict({f"train/{k}": v.detach() for k, v in losses.items()}, batch_size=size)
         return total
 
     # ------------------------------------------------------------------------------------ evaluation
+    @torch.no_grad()
+    def predict_voxels(self, batch: Mapping) -> torch.Tensor:
+        """Class ids ``[B, X, Y, Z]`` on the label grid (what ``occbench.export`` writes)."""
+        return self(batch)["logits"].argmax(1)
+
     def _evaluate(self, batch: Mapping, batch_idx: int, evaluator: SSCEvaluator, tag: str) -> None:
         out = self(batch)
         pred = out["logits"].argmax(1)
