@@ -1,0 +1,16 @@
+# @package _global_
+# Table 4 'Warp+smooth': featup_warp plus the edge-aware smoothness loss.
+defaults:
+  - override /data: synthetic_surround
+  - override /model: gaussian_pretrain
+  - override /callbacks: with_early_stopping
+
+exp_name: featup_warp_smooth
+monitor: val/iou
+monitor_mode: max
+trainer:
+  max_epochs: ${scale.gauss.max_epochs}
+  gradient_clip_val: 35        # GaussTR clips the gradient norm at 35
+model:
+  gaussian_depth: mlp
+  depth_sup: [warp, smooth]

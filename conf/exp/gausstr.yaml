@@ -1,0 +1,13 @@
+# @package _global_
+# Table 2 'GaussTR (reimp.)': teacher (FeatUp-like) features in and as supervision, teacher (Metric3D-like) depth places the Gaussians and supervises the rendered depth.
+defaults:
+  - override /data: synthetic_surround
+  - override /model: gaussian_pretrain
+  - override /callbacks: with_early_stopping
+
+exp_name: gausstr
+monitor: val/iou
+monitor_mode: max
+trainer:
+  max_epochs: ${scale.gauss.max_epochs}
+  gradient_clip_val: 35        # GaussTR clips the gradient norm at 35

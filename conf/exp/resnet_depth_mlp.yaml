@@ -1,0 +1,18 @@
+# @package _global_
+# Table 5 'ResNet + M3D sup': frozen ResNet input and supervision, depth MLP, teacher depth supervision.
+defaults:
+  - override /data: synthetic_surround
+  - override /model: gaussian_pretrain
+  - override /callbacks: with_early_stopping
+
+exp_name: resnet_depth_mlp
+monitor: val/iou
+monitor_mode: max
+trainer:
+  max_epochs: ${scale.gauss.max_epochs}
+  gradient_clip_val: 35        # GaussTR clips the gradient norm at 35
+model:
+  feature_input: resnet
+  feature_sup: resnet
+  feature_dim: 64
+  gaussian_depth: mlp

@@ -1,0 +1,19 @@
+# @package _global_
+# Table 6 'Base': fully self-supervised: frozen ResNet input and supervision, depth MLP, photometric warping.
+defaults:
+  - override /data: synthetic_surround
+  - override /model: gaussian_pretrain
+  - override /callbacks: with_early_stopping
+
+exp_name: warp
+monitor: val/iou
+monitor_mode: max
+trainer:
+  max_epochs: ${scale.gauss.max_epochs}
+  gradient_clip_val: 35        # GaussTR clips the gradient norm at 35
+model:
+  feature_input: resnet
+  feature_sup: resnet
+  feature_dim: 64
+  gaussian_depth: mlp
+  depth_sup: [warp]

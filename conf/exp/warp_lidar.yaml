@@ -1,0 +1,20 @@
+# @package _global_
+# Table 6 'Base L': warp plus L1 LiDAR depth supervision.
+defaults:
+  - override /data: synthetic_surround
+  - override /model: gaussian_pretrain
+  - override /callbacks: with_early_stopping
+
+exp_name: warp_lidar
+monitor: val/iou
+monitor_mode: max
+trainer:
+  max_epochs: ${scale.gauss.max_epochs}
+  gradient_clip_val: 35        # GaussTR clips the gradient norm at 35
+model:
+  feature_input: resnet
+  feature_sup: resnet
+  feature_dim: 64
+  gaussian_depth: mlp
+  depth_sup: [warp, lidar]
+  lidar_loss: l1

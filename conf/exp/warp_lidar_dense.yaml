@@ -1,0 +1,22 @@
+# @package _global_
+# Table 7 'LiDAR supervision + original ResNet': warp_lidar with 4/3 as many Gaussians (2400 for six views) and a 37.5% smaller maximum scale.
+defaults:
+  - override /data: synthetic_surround
+  - override /model: gaussian_pretrain
+  - override /callbacks: with_early_stopping
+
+exp_name: warp_lidar_dense
+monitor: val/iou
+monitor_mode: max
+trainer:
+  max_epochs: ${scale.gauss.max_epochs}
+  gradient_clip_val: 35        # GaussTR clips the gradient norm at 35
+model:
+  feature_input: resnet
+  feature_sup: resnet
+  feature_dim: 64
+  gaussian_depth: mlp
+  depth_sup: [warp, lidar]
+  lidar_loss: l1
+  gaussians_per_view: ${scale.gauss.gaussians_per_view_dense}
+  max_scale_factor: 0.625

@@ -1,0 +1,15 @@
+# Semantic tuning of a frozen Gaussian pre-training checkpoint (seed 001 §4.2.5, table 8).
+_target_: occbench.stages.semantic_tuning.SemanticTuningStage
+pretrained_ckpt: ???              # checkpoint of a gaussian_pretrain run
+unfreeze_feature_head: false      # "U": also train the last decoder layer's feature head
+hidden_dim: 256
+num_layers: 2
+lovasz_weight: 0.5
+class_weighting: true
+density_threshold: null           # null = the pre-training run's
+optim:
+  lr: ${scale.gauss.tuning_lr}
+  weight_decay: ${scale.gauss.weight_decay}
+  warmup_iters: ${scale.gauss.warmup_iters}
+  milestones: ${scale.gauss.milestones}
+  gamma: 0.1

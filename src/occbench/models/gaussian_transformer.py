@@ -1,0 +1,350 @@
+"""GaussTR-style multi-view Gaussian transformer: per-view queries decoded into 3D Gaussians.
+
+Structure (``shared/reference/peers_models.md`` §1.2, seed 001 §4.1–4.2): a 256-d multi-level memory per
+view (a ViTDet simple pyramid on precomputed teacher maps, or a ResNet + FPN), learned queries per view with
+uniform random 2D reference points drawn anew every forward pass, decoder layers of multi-scale deformable
+cross-attention within the view → self-attention → FFN (post-norm), and after every layer a Gaussian head
+whose 2D offset refines the reference point in inverse-sigmoid space.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from kornia.geometry.conversions import rotation_matrix_to_quaternion
+from torch import nn
+
+from occbench.gaussians import covariance
+from occbench.nn.backbones import ResNetBackbone
+from occbench.nn.blocks import MLP
+from occbench.nn.deform_attn import MSDeformAttn2D
+from occbench.nn.necks import FPN
+
+FEATURE_INPUTS = ("teacher", "resnet", "distilled")
+GAUSSIAN_DEPTHS = ("teacher", "mlp")
+
+
+@dataclass
+class Gaussians:
+    """One decoder layer's Gaussians for a batch, in the ego frame; ``N = V · queries``.
+
+    Attributes:
+        means: ``[B, N, 3]``.
+        scales: ``[B, N, 3]`` standard deviations along the camera axes (metres).
+        quats: ``[B, N, 4]`` rotations (w, x, y, z) = the rotation of each Gaussian's camera into ego.
+        opacities: ``[B, N]`` in (0, 1).
+        features: ``[B, N, D]``.
+        depths: ``[B, N]`` camera depth of each mean.
+    """
+
+    means: torch.Tensor
+    scales: torch.Tensor
+    quats: torch.Tensor
+    opacities: torch.Tensor
+    features: torch.Tensor
+    depths: torch.Tensor
+
+    def covariances(self) -> torch.Tensor:
+        """``[B, N, 3, 3]`` = R S Sᵀ Rᵀ."""
+        batch, num = self.means.shape[:2]
+        return covariance(self.scales.reshape(-1, 3), self.quats.reshape(-1, 4)).reshape(batch, num, 3, 3)
+
+    def select(self, index: int) -> Gaussians:
+        """The Gaussians of batch item ``index`` with the leading ``B`` kept as 1."""
+        return Gaussians(*(t[index:index + 1] for t in (self.means, self.scales, self.quats, self.opacities,
+                                                           self.features, self.depths)))
+
+
+class LayerNorm2d(nn.Module):
+    """LayerNorm over the channels of a ``[B, C, H, W]`` map (ViTDet's LN2d)."""
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.norm = nn.LayerNorm(channels)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.norm(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)
+
+
+class SimplePyramid(nn.Module):
+    """ViTDet's simple feature pyramid from one stride-16 map: ×4, ×2, ×1, ×½, each to ``out_channels``.
+
+    Args:
+        in_channels: channels of the input map (teacher feature dimension).
+        out_channels: channels of every output level.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int) -> None:
+        super().__init__()
+        half, quarter = max(in_channels // 2, 1), max(in_channels // 4, 1)
+        self.resamplers = nn.ModuleList([
+            nn.Sequential(nn.ConvTranspose2d(in_channels, half, 2, 2), LayerNorm2d(half), nn.GELU(),
+                          nn.ConvTranspose2d(half, quarter, 2, 2)),
+            nn.ConvTranspose2d(in_channels, half, 2, 2),
+            nn.Identity(),
+            nn.MaxPool2d(2),
+        ])
+        level_channels = [quarter, half, in_channels, in_channels]
+        self.outputs = nn.ModuleList(
+            nn.Sequential(nn.Conv2d(c, out_channels, 1, bias=False), LayerNorm2d(out_channels),
+                          nn.Conv2d(out_channels, out_channels, 3, padding=1, bias=False), LayerNorm2d(out_channels))
+            for c in level_channels)
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """``x`` ``[B, C, h, w]`` → 4 maps ``[B, out, 4h, 4w] … [B, out, h/2, w/2]`` (finest first)."""
+        if x.dim() != 4:
+            raise ValueError(f"expected [B,C,h,w], got {tuple(x.shape)}")
+        return [out(res(x)) for res, out in zip(self.resamplers, self.outputs, strict=True)]
+
+
+def sine_embedding_2d(points: torch.Tensor, dim: int, temperature: float = 10000.0) -> torch.Tensor:
+    """DETR sine encoding of normalised 2D points.
+
+    Args:
+        points: ``[..., 2]`` (x, y) in [0, 1].
+        dim: output size, divisible by 4 (half for y, half for x, as DETR orders them).
+
+    Returns:
+        ``[..., dim]``.
+    """
+    if points.shape[-1] != 2 or dim % 4:
+        raise ValueError(f"expected points [...,2] and dim divisible by 4, got {tuple(points.shape)}, {dim}")
+    feats = dim // 2
+    dim_t = torch.arange(feats, device=points.device, dtype=points.dtype)
+    dim_t = temperature ** (2 * torch.div(dim_t, 2, rounding_mode="floor") / feats)
+    angles = points[..., None] * (2 * torch.pi) / dim_t  # [..., 2, feats]
+    enc = torch.stack([angles[..., 0::2].sin(), angles[..., 1::2].cos()], dim=-1).flatten(-2)
+    return torch.cat([enc[..., 1, :], enc[..., 0, :]], dim=-1)
+
+
+class DecoderLayer(nn.Module):
+    """Deformable cross-attention within the view → self-attention → FFN, each with residual + LayerNorm."""
+
+    def __init__(self, embed_dim: int, num_heads: int, num_levels: int, num_points: int, ffn_dim: int,
+                 dropout: float = 0.0) -> None:
+        super().__init__()
+        self.cross_attn = MSDeformAttn2D(embed_dim, num_heads, num_levels, num_points)
+        self.self_attn = nn.MultiheadAttention(embed_dim, num_heads, dropout=dropout, batch_first=True)
+        self.ffn = nn.Sequential(nn.Linear(embed_dim, ffn_dim), nn.ReLU(inplace=True), nn.Dropout(dropout),
+                                 nn.Linear(ffn_dim, embed_dim))
+        self.norms = nn.ModuleList(nn.LayerNorm(embed_dim) for _ in range(3))
+        self.dropout = nn.Dropout(dropout)
+
+    def forward(self, query: torch.Tensor, query_pos: torch.Tensor, reference_points: torch.Tensor,
+                value: torch.Tensor, spatial_shapes: torch.Tensor, level_start_index: torch.Tensor) -> torch.Tensor:
+        """``query``, ``query_pos`` ``[B, Q, C]``, ``reference_points`` ``[B, Q, 2]`` → ``[B, Q, C]``."""
+        levels = spatial_shapes.shape[0]
+        ref = reference_points[:, :, None, :].expand(-1, -1, levels, -1)
+        attended = self.cross_attn(query + query_pos, ref, value, spatial_shapes, level_start_index)
+        query = self.norms[0](query + self.dropout(attended))
+        qk = query + query_pos
+        query = self.norms[1](query + self.dropout(self.self_attn(qk, qk, query, need_weights=False)[0]))
+        return self.norms[2](query + self.dropout(self.ffn(query)))
+
+
+class GaussianHead(nn.Module):
+    """Per-layer Gaussian regressors: 2 linear layers with hidden 4 × embed_dim each (GaussTR's heads).
+
+    ``regress`` gives (Δu, Δv) and, with teacher depth, a multiplicative depth residual Δz; ``depth`` (only
+    with ``gaussian_depth="mlp"``) predicts the depth itself.
+    """
+
+    def __init__(self, embed_dim: int, feature_dim: int, gaussian_depth: str) -> None:
+        super().__init__()
+        hidden = 4 * embed_dim
+        self.regress = MLP(embed_dim, hidden, 3 if gaussian_depth == "teacher" else 2)
+        self.opacity = MLP(embed_dim, hidden, 1)
+        self.scale = MLP(embed_dim, hidden, 3)
+        self.feature = MLP(embed_dim, hidden, feature_dim)
+        self.depth = MLP(embed_dim, hidden, 1) if gaussian_depth == "mlp" else None
+
+
+class GaussianTransformer(nn.Module):
+    """Learned per-view queries → per-layer 3D Gaussians.
+
+    Args:
+        embed_dim: query / memory width (256 in GaussTR).
+        queries_per_view: Gaussians per camera (300 in GaussTR).
+        num_layers: decoder layers (3).
+        num_heads: attention heads (8).
+        num_levels: memory levels (4).
+        num_points: deformable sampling points per head and level (4).
+        ffn_dim: FFN hidden width (2048).
+        feature_dim: Gaussian feature size (512 for teacher supervision, 64 for ResNet supervision).
+        gaussian_depth: ``teacher`` (sample the input depth map, clamp ``max_depth``, multiply by exp(Δz)) or
+            ``mlp`` (a depth head on the queries, sigmoid-mapped to ``depth_range`` in log-depth).
+        max_depth: clamp of the sampled teacher depth (51.2 m).
+        depth_range: ``(min, max)`` metres of the depth MLP's output.
+        scale_range: sigmoid range of the scale multipliers (1, 16).
+        scale_base_px: GaussTR's 7.5: a unit scale spans this many pixels at ``scale_reference_width``.
+        scale_reference_width: image width (px) at which ``scale_base_px`` holds: GaussTR divides by f_x of
+            the original 1600-px nuScenes intrinsics, so σ = s · d · 7.5 · W / (1600 · f_x) at width W.
+        max_scale_factor: multiplies every scale (0.625 in the thesis' table 7).
+    """
+
+    def __init__(self, embed_dim: int = 256, queries_per_view: int = 300, num_layers: int = 3, num_heads: int = 8,
+                 num_levels: int = 4, num_points: int = 4, ffn_dim: int = 2048, feature_dim: int = 512,
+                 gaussian_depth: str = "teacher", max_depth: float = 51.2,
+                 depth_range: tuple[float, float] = (0.5, 51.2), scale_range: tuple[float, float] = (1.0, 16.0),
+                 scale_base_px: float = 7.5, scale_reference_width: float = 1600.0,
+                 max_scale_factor: float = 1.0, dropout: float = 0.0) -> None:
+        super().__init__()
+        if gaussian_depth not in GAUSSIAN_DEPTHS:
+            raise ValueError(f"gaussian_depth must be one of {GAUSSIAN_DEPTHS}, got {gaussian_depth!r}")
+        self.embed_dim, self.queries_per_view = embed_dim, queries_per_view
+        self.gaussian_depth, self.max_depth = gaussian_depth, float(max_depth)
+        self.depth_range = (float(depth_range[0]), float(depth_range[1]))
+        self.scale_range = (float(scale_range[0]), float(scale_range[1]))
+        self.scale_unit = float(scale_base_px) / float(scale_reference_width) * float(max_scale_factor)
+        self.query_embed = nn.Embedding(queries_per_view, embed_dim)
+        self.pos_mlp = MLP(embed_dim, embed_dim, embed_dim)
+        self.layers = nn.ModuleList(DecoderLayer(embed_dim, num_heads, num_levels, num_points, ffn_dim, dropout)
+                                    for _ in range(num_layers))
+        self.heads = nn.ModuleList(GaussianHead(embed_dim, feature_dim, gaussian_depth) for _ in range(num_layers))
+
+    def forward(self, memory: list[torch.Tensor], K: torch.Tensor, cam_from_ego: torch.Tensor,
+                image_size: tuple[int, int], depth: torch.Tensor | None = None) -> list[Gaussians]:
+        """Decode Gaussians.
+
+        Args:
+            memory: levels ``[B·V, C, h_l, w_l]`` (views flattened into the batch, view-major per sample).
+            K: ``[B, V, 3, 3]`` intrinsics of the ``image_size`` images.
+            cam_from_ego: ``[B, V, 4, 4]``.
+            image_size: ``(H, W)`` the reference points are scaled to.
+            depth: ``[B, V, H', W']`` metric depth, required for ``gaussian_depth="teacher"`` (any H', W').
+
+        Returns:
+            One :class:`Gaussians` per decoder layer (``N = V · queries_per_view``).
+        """
+        batch, views = K.shape[:2]
+        if K.shape[2:] != (3, 3) or cam_from_ego.shape != (batch, views, 4, 4):
+            raise ValueError(f"expected K [B,V,3,3] and cam_from_ego [B,V,4,4], got {tuple(K.shape)}, "
+                             f"{tuple(cam_from_ego.shape)}")
+        if any(m.dim() != 4 or m.shape[:2] != (batch * views, self.embed_dim) for m in memory):
+            raise ValueError(f"memory levels must be [B·V={batch * views}, {self.embed_dim}, h, w], got "
+                             f"{[tuple(m.shape) for m in memory]}")
+        if self.gaussian_depth == "teacher" and (depth is None or depth.shape[:2] != (batch, views)):
+            raise ValueError("gaussian_depth='teacher' needs depth [B,V,H,W] "
+                             f"(got {None if depth is None else tuple(depth.shape)})")
+        spatial_shapes = torch.tensor([m.shape[-2:] for m in memory], device=K.device, dtype=torch.long)
+        level_start_index = torch.cat([spatial_shapes.new_zeros(1), spatial_shapes.prod(1).cumsum(0)[:-1]])
+        value = torch.cat([m.flatten(2).transpose(1, 2) for m in memory], dim=1)
+
+        bv, q = batch * views, self.queries_per_view
+        query = self.query_embed.weight[None].expand(bv, -1, -1)
+        reference = torch.rand(bv, q, 2, device=K.device, dtype=value.dtype)
+        outputs = []
+        for layer, head in zip(self.layers, self.heads, strict=True):
+            query_pos = self.pos_mlp(sine_embedding_2d(reference, self.embed_dim))
+            query = layer(query, query_pos, reference, value, spatial_shapes, level_start_index)
+            gaussians, refined = self._gaussians(head, query, reference, K, cam_from_ego, image_size, depth)
+            outputs.append(gaussians)
+            reference = refined.detach()
+        return outputs
+
+    def _gaussians(self, head: GaussianHead, query: torch.Tensor, reference: torch.Tensor, K: torch.Tensor,
+                   cam_from_ego: torch.Tensor, image_size: tuple[int, int],
+                   depth: torch.Tensor | None) -> tuple[Gaussians, torch.Tensor]:
+        batch, views = K.shape[:2]
+        height, width = image_size
+        delta = head.regress(query)
+        uv = torch.sigmoid(delta[..., :2] + torch.logit(reference.clamp(1e-5, 1 - 1e-5)))  # [BV,Q,2]
+        if self.gaussian_depth == "teacher":
+            grid = (uv * 2 - 1)[:, :, None, :]
+            sampled = F.grid_sample(depth.reshape(batch * views, 1, *depth.shape[-2:]).to(uv.dtype), grid,
+                                    mode="bilinear", padding_mode="border",
+                                    align_corners=False)[:, 0, :, 0]
+            # GaussTR scales the sampled depth by (1 + Δz); exp(Δz) is the same to first order but can never
+            # reach zero or flip sign, which on small data collapses Gaussians onto the camera for good.
+            d = sampled.clamp(1e-3, self.max_depth) * torch.exp(delta[..., 2])
+        else:
+            # Sigmoid in log-depth: equal relative resolution near and far, and a 26-m start for (0.5, 51.2).
+            low, high = math.log(self.depth_range[0]), math.log(self.depth_range[1])
+            d = torch.exp(low + (high - low) * torch.sigmoid(head.depth(query)[..., 0]))
+        pix = uv * torch.tensor([width, height], device=uv.device, dtype=uv.dtype)
+        homo = torch.cat([pix, torch.ones_like(pix[..., :1])], dim=-1)  # [BV,Q,3]
+        K_flat = K.reshape(-1, 3, 3).to(uv.dtype)
+        points_cam = (homo @ torch.linalg.inv(K_flat).transpose(1, 2)) * d[..., None]
+        ego_from_cam = torch.linalg.inv(cam_from_ego.reshape(-1, 4, 4).to(uv.dtype))
+        means = points_cam @ ego_from_cam[:, :3, :3].transpose(1, 2) + ego_from_cam[:, None, :3, 3]
+
+        low, high = self.scale_range
+        multiplier = low + (high - low) * torch.sigmoid(head.scale(query))
+        # Depth-proportional scales keep a Gaussian's footprint in pixels independent of its depth. The depth
+        # keeps its gradient through the scales: detached, moving a Gaussian closer would enlarge its
+        # footprint and raise accumulated depth, a feedback that collapses every Gaussian onto the camera.
+        unit = d * self.scale_unit * width / K_flat[:, None, 0, 0]
+        scales = (multiplier * unit[..., None]).clamp(min=1e-6)
+        quats = rotation_matrix_to_quaternion(ego_from_cam[:, :3, :3].contiguous())
+        quats = quats[:, None, :].expand(-1, means.shape[1], -1)
+        opacities = torch.sigmoid(head.opacity(query))[..., 0]
+        features = head.feature(query)
+
+        def per_sample(t: torch.Tensor) -> torch.Tensor:
+            return t.reshape(batch, views * t.shape[1], *t.shape[2:])
+
+        gaussians = Gaussians(per_sample(means), per_sample(scales), per_sample(quats.contiguous()),
+                              per_sample(opacities), per_sample(features), per_sample(d))
+        return gaussians, uv
+
+
+class GaussianOccupancyNet(nn.Module):
+    """Input encoder (teacher maps or a ResNet) + neck + :class:`GaussianTransformer`.
+
+    Args:
+        feature_input: ``teacher`` (precomputed stride-16 maps through :class:`SimplePyramid`), ``resnet`` or
+            ``distilled`` (a ResNet + FPN; the distilled weights are loaded by the stage).
+        teacher_dim: channels of ``teacher_feat`` (only for ``teacher``).
+        backbone_depth: ResNet depth (18/34/50/...).
+        backbone_weights: ``None``, ``"imagenet"`` or a path (see :class:`ResNetBackbone`).
+        backbone_trainable: whether the ResNet's weights are optimised.
+        decoder: keyword arguments of :class:`GaussianTransformer`.
+    """
+
+    def __init__(self, feature_input: str, teacher_dim: int | None, backbone_depth: int = 50,
+                 backbone_weights: str | None = None, backbone_trainable: bool = True, **decoder) -> None:
+        super().__init__()
+        if feature_input not in FEATURE_INPUTS:
+            raise ValueError(f"feature_input must be one of {FEATURE_INPUTS}, got {feature_input!r}")
+        self.feature_input = feature_input
+        embed_dim = int(decoder.get("embed_dim", 256))
+        if feature_input == "teacher":
+            if not teacher_dim:
+                raise ValueError("feature_input='teacher' needs the teacher feature dimension (teacher_dim)")
+            self.backbone = None
+            self.neck = SimplePyramid(int(teacher_dim), embed_dim)
+        else:
+            self.backbone = ResNetBackbone(depth=backbone_depth, weights=backbone_weights,
+                                           trainable=backbone_trainable)
+            self.neck = FPN(list(self.backbone.out_channels), embed_dim)
+        self.decoder = GaussianTransformer(num_levels=4, **decoder)
+
+    def forward(self, batch: dict) -> tuple[list[Gaussians], list[torch.Tensor] | None]:
+        """Gaussians of every decoder layer from a collated batch.
+
+        Args:
+            batch: ``img`` ``[B,V,3,H,W]``, ``K``, ``cam_from_ego``, plus ``teacher_feat`` ``[B,V,C,h,w]`` for
+                teacher input and ``depth`` ``[B,V,H,W]`` for teacher-placed Gaussians.
+
+        Returns:
+            The per-layer Gaussians and, for ResNet input, the backbone stages ``[B·V, C_i, H/s_i, W/s_i]``
+            (s = 4, 8, 16, 32) that ResNet feature supervision targets (``None`` for teacher input).
+        """
+        img = batch["img"]
+        if img.dim() != 5:
+            raise ValueError(f"img must be [B,V,3,H,W], got {tuple(img.shape)}")
+        batch_size, views = img.shape[:2]
+        if self.backbone is None:
+            if "teacher_feat" not in batch:
+                raise ValueError("feature_input='teacher' needs batch key 'teacher_feat' [B,V,C,h,w]")
+            feat = batch["teacher_feat"]
+            memory = self.neck(feat.reshape(batch_size * views, *feat.shape[2:]).to(img.dtype))
+            stages = None
+        else:
+            stages = self.backbone(img.flatten(0, 1))
+            memory = self.neck(stages)
+        layers = self.decoder(memory, batch["K"], batch["cam_from_ego"], tuple(img.shape[-2:]), batch.get("depth"))
+        return layers, stages

@@ -1,0 +1,87 @@
+"""Occ3D evaluation of Gaussians shared by the pre-training and semantic-tuning stages.
+
+GaussTR's protocol (``shared/reference/peers_models.md`` §1.5–1.6): aggregate Gaussians into voxels, call a
+voxel occupied where its density exceeds a threshold (4e-2), give occupied voxels a class, and score with
+the Occ3D metric inside the camera mask. Classes come from zero-shot probabilities (softmax of Gaussian
+features · text embeddings, aggregated like any feature) when the features are teacher-aligned, or from a
+semantic head after tuning; otherwise only binary IoU is meaningful.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from occbench.gaussians import voxelize
+from occbench.geometry.grid import GridSpec
+from occbench.models.gaussian_transformer import Gaussians
+
+
+def voxelize_gaussians(gaussians: Gaussians, features: torch.Tensor,
+                       grid: GridSpec) -> tuple[torch.Tensor, torch.Tensor]:
+    """Aggregate each sample's Gaussians into ``grid``.
+
+    Args:
+        gaussians: ``B`` samples of ``N`` Gaussians.
+        features: ``[B, N, F]`` per-Gaussian values to aggregate (features or class probabilities).
+        grid: the voxel grid.
+
+    Returns:
+        ``density`` ``[B, X, Y, Z]`` and opacity-weighted mean ``features`` ``[B, X, Y, Z, F]``.
+    """
+    batch, num = gaussians.means.shape[:2]
+    if features.dim() != 3 or features.shape[:2] != (batch, num):
+        raise ValueError(f"features must be [B={batch}, N={num}, F], got {tuple(features.shape)}")
+    covariances = gaussians.covariances()
+    densities, feats = [], []
+    for b in range(batch):
+        density, feat = voxelize(gaussians.means[b], covariances[b], gaussians.opacities[b], features[b], grid)
+        densities.append(density)
+        feats.append(feat)
+    return torch.stack(densities), torch.stack(feats)
+
+
+def zero_shot_probabilities(features: torch.Tensor, text_embeddings: torch.Tensor,
+                            free_index: int | None) -> torch.Tensor:
+    """Class probabilities of features by dot product with class text embeddings (GaussTR's zero-shot head).
+
+    Args:
+        features: ``[..., D]``.
+        text_embeddings: ``[C, D]``.
+        free_index: a class that is decided by density, never by semantics (probability 0), or ``None``.
+
+    Returns:
+        ``[..., C]`` softmax probabilities.
+    """
+    if text_embeddings.dim() != 2 or features.shape[-1] != text_embeddings.shape[1]:
+        raise ValueError(f"expected features [...,D] and text_embeddings [C,D], got {tuple(features.shape)}, "
+                         f"{tuple(text_embeddings.shape)}")
+    logits = features @ text_embeddings.to(features.dtype).T
+    if free_index is not None:
+        logits[..., free_index] = float("-inf")
+    return logits.softmax(dim=-1)
+
+
+def occupancy_labels(density: torch.Tensor, threshold: float, free_index: int,
+                     class_scores: torch.Tensor | None = None) -> torch.Tensor:
+    """Voxel labels: ``free_index`` where ``density <= threshold``, else the best class.
+
+    Args:
+        density: ``[..., X, Y, Z]``.
+        threshold: density above which a voxel is occupied (GaussTR: 4e-2).
+        free_index: label of unoccupied voxels.
+        class_scores: ``[..., X, Y, Z, C]`` scores whose argmax over non-free classes labels occupied voxels;
+            ``None`` labels every occupied voxel with the first non-free class (binary occupancy only).
+
+    Returns:
+        ``[..., X, Y, Z]`` int64.
+    """
+    if class_scores is not None and class_scores.shape[:-1] != density.shape:
+        raise ValueError(f"class_scores must be {tuple(density.shape)} + [C], got {tuple(class_scores.shape)}")
+    occupied = density > threshold
+    if class_scores is None:
+        semantic = torch.full_like(density, 1 if free_index == 0 else 0, dtype=torch.long)
+    else:
+        scores = class_scores.clone()
+        scores[..., free_index] = float("-inf")
+        semantic = scores.argmax(dim=-1)
+    return torch.where(occupied, semantic, torch.full_like(semantic, free_index))

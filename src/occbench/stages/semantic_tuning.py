@@ -1,0 +1,172 @@
+"""Semantic tuning of a frozen pre-trained Gaussian model (seed 001 §4.2.5, DESIGN.md §7).
+
+The pre-trained network is loaded from a :class:`GaussianPretrainStage` checkpoint and frozen (always in
+eval mode); only an MLP :class:`SemanticHead` on voxelized Gaussian features is trained, plus, with
+``unfreeze_feature_head``, the feature head of the last decoder layer ("U" in the thesis' table 8). The loss
+is (class-weighted) CE + 0.5 · Lovász-softmax on ground-truth occupied voxels. Binary occupancy depends
+only on means, covariances and opacities, none of which the trainable parts touch, so it cannot change.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import lightning as L
+import torch
+import torch.nn.functional as F
+
+from occbench.data.info import DatasetInfo
+from occbench.losses.lovasz import lovasz_softmax
+from occbench.losses.ssc import class_weights
+from occbench.metrics import Occ3DMetrics
+from occbench.models.gaussian_transformer import Gaussians
+from occbench.models.semantic_head import SemanticHead
+from occbench.stages.common import build_optimizer
+from occbench.stages.gaussian_pretrain import GaussianPretrainStage
+from occbench.stages.occ_eval import occupancy_labels, voxelize_gaussians
+
+# Pre-training options that only matter for loading external weights: the checkpoint's state dict
+# restores every parameter, so the network is rebuilt without them.
+_ARCHITECTURE_ONLY = {"distilled_ckpt": None, "log_images": False}
+
+
+def load_pretrain_hparams(path: str | Path) -> tuple[dict, dict]:
+    """Hyper-parameters and state dict of a Gaussian pre-training checkpoint, with clear errors.
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        ValueError: the file is not a :class:`GaussianPretrainStage` checkpoint.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"model.pretrained_ckpt={path}: no such file (a gaussian_pretrain checkpoint "
+                                "is expected)")
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    state = ckpt.get("state_dict") if isinstance(ckpt, Mapping) else None
+    hparams = ckpt.get("hyper_parameters") if isinstance(ckpt, Mapping) else None
+    if not isinstance(state, Mapping) or not isinstance(hparams, Mapping) \
+            or "model.decoder.query_embed.weight" not in state or "gaussian_depth" not in hparams:
+        raise ValueError(f"model.pretrained_ckpt={path} is not a gaussian_pretrain checkpoint (expected "
+                         "'model.decoder.*' weights and the stage's hyper-parameters)")
+    return dict(hparams), dict(state)
+
+
+def _architecture(hparams: Mapping) -> dict:
+    """Pre-training hyper-parameters with the external-weight options neutralised."""
+    hp = {**dict(hparams), **_ARCHITECTURE_ONLY}
+    if hp.get("feature_input") == "distilled":
+        hp["feature_input"] = "resnet"  # same network; the distilled weights come with the state dict
+        hp["backbone"] = {**dict(hp.get("backbone") or {}), "trainable": False}
+    hp["backbone"] = {**dict(hp.get("backbone") or {}), "weights": None}
+    return hp
+
+
+class SemanticTuningStage(L.LightningModule):
+    """LightningModule of the semantic tuning stage.
+
+    Args:
+        info: the datamodule's :class:`DatasetInfo`.
+        pretrained_ckpt: checkpoint of a :class:`GaussianPretrainStage` run.
+        unfreeze_feature_head: also train the last decoder layer's feature head.
+        hidden_dim, num_layers: semantic MLP size.
+        lovasz_weight: weight of the Lovász-softmax term (0.5).
+        class_weighting: weight CE by ``1/ln(f + 0.001)`` of the dataset's class frequencies.
+        density_threshold: occupancy threshold; ``None`` = the pre-training run's.
+        optim: see :func:`occbench.stages.common.build_optimizer`.
+        pretrain_hparams: filled in automatically from ``pretrained_ckpt`` and saved, so this stage's own
+            checkpoints rebuild the network without the pre-training file.
+    """
+
+    def __init__(self, info: DatasetInfo, pretrained_ckpt: str, unfreeze_feature_head: bool = False,
+                 hidden_dim: int = 256, num_layers: int = 2, lovasz_weight: float = 0.5,
+                 class_weighting: bool = True, density_threshold: float | None = None,
+                 optim: Mapping | None = None, pretrain_hparams: Mapping | None = None) -> None:
+        super().__init__()
+        state = None
+        if pretrain_hparams is None:
+            pretrain_hparams, state = load_pretrain_hparams(pretrained_ckpt)
+        pretrain_hparams = _architecture(pretrain_hparams)
+        self.save_hyperparameters(ignore=["info"])
+        self.hparams["pretrain_hparams"] = pretrain_hparams
+        self.info = info
+        pretrain = GaussianPretrainStage(info=info, **pretrain_hparams)
+        if state is not None:
+            pretrain.load_state_dict(state)
+        self.model = pretrain.model
+        self.model.requires_grad_(False)
+        if unfreeze_feature_head:
+            self.model.decoder.heads[-1].feature.requires_grad_(True)
+        self.threshold = float(pretrain_hparams["density_threshold"] if density_threshold is None
+                               else density_threshold)
+        self.head = SemanticHead(pretrain.feature_dim, info.num_classes, hidden_dim, num_layers)
+        weights = class_weights(info.class_frequencies.float().clamp(min=1)) if class_weighting else None
+        self.register_buffer("ce_weight", weights, persistent=False)
+        self.metrics = torch.nn.ModuleDict({s: Occ3DMetrics(info.num_classes, info.free_index)
+                                            for s in ("val", "test")})
+
+    def train(self, mode: bool = True) -> SemanticTuningStage:
+        """The pre-trained network stays in eval mode (frozen statistics, deterministic layers)."""
+        super().train(mode)
+        self.model.eval()
+        return self
+
+    def gaussians(self, batch: dict) -> Gaussians:
+        """The last decoder layer's Gaussians; gradients only reach the (optionally) unfrozen feature head."""
+        return self.model(batch)[0][-1]
+
+    def _logits(self, features: torch.Tensor) -> torch.Tensor:
+        logits = self.head(features)
+        # Free is decided by density; the head ranks the occupied classes only.
+        free = torch.zeros(logits.shape[-1], dtype=torch.bool, device=logits.device)
+        free[self.info.free_index] = True
+        return logits.masked_fill(free, float("-inf"))
+
+    def voxelize(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """Density ``[B, X, Y, Z]`` and aggregated Gaussian features ``[B, X, Y, Z, D]``."""
+        g = self.gaussians(batch)
+        return voxelize_gaussians(g, g.features, self.info.grid)
+
+    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+        _, features = self.voxelize(batch)
+        labels = batch["voxel_label"]
+        occupied = (labels != self.info.free_index) & (labels != self.info.ignore_index)
+        target = labels[occupied]
+        logits = self._logits(features[occupied])
+        ce = F.cross_entropy(logits, target, weight=self.ce_weight) if target.numel() else logits.sum() * 0.0
+        lovasz = lovasz_softmax(logits.softmax(-1), target, ignore_index=self.info.ignore_index)
+        loss = ce + self.hparams.lovasz_weight * lovasz
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"non-finite semantic tuning loss (ce={ce.item()}, lovasz={lovasz.item()})")
+        batch_size = labels.shape[0]
+        self.log_dict({"train/ce": ce.detach(), "train/lovasz": lovasz.detach()}, batch_size=batch_size)
+        self.log("train/loss", loss.detach(), prog_bar=True, batch_size=batch_size)
+        return loss
+
+    def predict_labels(self, batch: dict) -> torch.Tensor:
+        """Occ3D labels ``[B, X, Y, Z]``: free by density, classes by the semantic head."""
+        density, features = self.voxelize(batch)
+        return occupancy_labels(density, self.threshold, self.info.free_index, self._logits(features))
+
+    def _eval_step(self, batch: dict, split: str) -> None:
+        self.metrics[split].update(self.predict_labels(batch), batch["voxel_label"], batch["camera_mask"].bool())
+
+    def _eval_epoch_end(self, split: str) -> None:
+        values = self.metrics[split].compute()
+        self.log_dict({f"{split}/iou": values["iou"], f"{split}/miou": values["miou"]})
+        self.metrics[split].reset()
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        self._eval_step(batch, "val")
+
+    def on_validation_epoch_end(self) -> None:
+        self._eval_epoch_end("val")
+
+    def test_step(self, batch: dict, batch_idx: int) -> None:
+        self._eval_step(batch, "test")
+
+    def on_test_epoch_end(self) -> None:
+        self._eval_epoch_end("test")
+
+    def configure_optimizers(self):
+        return build_optimizer(self.parameters(), self.hparams.optim, self.trainer.num_training_batches)
