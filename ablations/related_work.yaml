@@ -7,23 +7,23 @@ kind: reference
 metrics:
   iou: test/iou
   miou: test/miou
-  barrier: test/iou_barrier
-  bicycle: test/iou_bicycle
-  bus: test/iou_bus
-  car: test/iou_car
-  construction_vehicle: test/iou_construction_vehicle
-  motorcycle: test/iou_motorcycle
-  pedestrian: test/iou_pedestrian
-  traffic_cone: test/iou_traffic_cone
-  trailer: test/iou_trailer
-  truck: test/iou_truck
-  driveable_surface: test/iou_driveable_surface
-  sidewalk: test/iou_sidewalk
-  terrain: test/iou_terrain
-  manmade: test/iou_manmade
-  vegetation: test/iou_vegetation
-  others: test/iou_others
-  other_flat: test/iou_other_flat
+  barrier: test/class/barrier
+  bicycle: test/class/bicycle
+  bus: test/class/bus
+  car: test/class/car
+  construction_vehicle: test/class/construction_vehicle
+  motorcycle: test/class/motorcycle
+  pedestrian: test/class/pedestrian
+  traffic_cone: test/class/traffic_cone
+  trailer: test/class/trailer
+  truck: test/class/truck
+  driveable_surface: test/class/driveable_surface
+  sidewalk: test/class/sidewalk
+  terrain: test/class/terrain
+  manmade: test/class/manmade
+  vegetation: test/class/vegetation
+  others: test/class/others
+  other_flat: test/class/other_flat
 rows:
   - name: selfocc
     label: SelfOcc

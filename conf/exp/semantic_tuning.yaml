@@ -13,3 +13,5 @@ monitor_mode: max
 trainer:
   max_epochs: ${scale.gauss.tuning_epochs}
   gradient_clip_val: 35
+data:
+  train_fraction: 0.5

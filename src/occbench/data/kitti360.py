@@ -117,9 +117,9 @@ class KITTI360DataModule(SemanticKITTIDataModule):
     def __init__(self, root: str, image_size: tuple[int, int] = (376, 1408), depth_root: str | None = None,
                  label_scale: int = 1, label_rule: str = "sscnet", splits: dict[str, list[str]] | None = None,
                  test_on: str = "test", batch_size: int = 1, num_workers: int = 0, cache_dir: str | None = None,
-                 validate: bool = True) -> None:
+                 validate: bool = True, train_fraction: float = 1.0) -> None:
         super().__init__(root, image_size, depth_root, False, 0, label_scale, label_rule, splits or SPLITS, test_on,
-                         batch_size, num_workers, cache_dir, validate)
+                         batch_size, num_workers, cache_dir, validate, train_fraction)
 
     def needs_labels(self, split: str) -> bool:
         return True

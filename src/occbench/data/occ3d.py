@@ -353,7 +353,7 @@ class Occ3DDataModule(RealDataModule):
                  depth_root: str | None = None, lidar: bool = True, temporal: bool = True,
                  text_embeddings: str | None = None, splits: dict[str, Any] | None = None, test_on: str = "val",
                  batch_size: int = 1, num_workers: int = 0, cache_dir: str | None = None,
-                 validate: bool = True) -> None:
+                 validate: bool = True, train_fraction: float = 1.0) -> None:
         self.version = version
         self.gts_dir = Path(gts_dir) if gts_dir else Path(root) / "gts"
         self.text_embeddings_path = text_embeddings
@@ -361,7 +361,7 @@ class Occ3DDataModule(RealDataModule):
                                   temporal)
         splits = splits or {"train": "train", "val": "val", "test": "test"}
         splits = {k: v if isinstance(v, str) else [str(s) for s in v] for k, v in splits.items()}
-        super().__init__(root, splits, test_on, batch_size, num_workers, cache_dir, validate)
+        super().__init__(root, splits, test_on, batch_size, num_workers, cache_dir, validate, train_fraction)
 
     def index_signature(self, split: str) -> dict:
         return {**super().index_signature(split), "version": self.version, "gts_dir": str(self.gts_dir.resolve())}

@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset
 
 from occbench.data.sampling import make_loader
-from occbench.errors import DataError
+from occbench.errors import ConfigError, DataError
 from occbench.geometry.camera import project_points
 from occbench.utils import atomic_write_json, read_json
 
@@ -288,8 +288,12 @@ class RealDataModule(L.LightningDataModule):
     name: str = "real"
 
     def __init__(self, root: str, splits: dict[str, Any], test_on: str = "val", batch_size: int = 1,
-                 num_workers: int = 0, cache_dir: str | None = None, validate: bool = True) -> None:
+                 num_workers: int = 0, cache_dir: str | None = None, validate: bool = True,
+                 train_fraction: float = 1.0) -> None:
         super().__init__()
+        if not 0.0 < train_fraction <= 1.0:
+            raise ConfigError(f"data.train_fraction={train_fraction}: expected a fraction in (0, 1]")
+        self.train_fraction = train_fraction
         if test_on not in SPLITS:
             raise DataError(f"data.test_on={test_on!r}: expected one of {SPLITS}")
         missing = [s for s in SPLITS if s not in splits]
@@ -386,7 +390,10 @@ class RealDataModule(L.LightningDataModule):
 
     def dataset(self, split: str) -> Dataset:
         if split not in self._datasets:
-            self._datasets[split] = self.make_dataset(split, self.index(split))
+            records = self.index(split)
+            if split == "train" and self.train_fraction < 1.0:
+                records = records[: max(1, round(len(records) * self.train_fraction))]
+            self._datasets[split] = self.make_dataset(split, records)
         return self._datasets[split]
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:

@@ -408,11 +408,12 @@ class SemanticKITTIDataModule(RealDataModule):
     def __init__(self, root: str, image_size: tuple[int, int] = (370, 1220), depth_root: str | None = None,
                  lidar: bool = False, temporal_offset: int = 0, label_scale: int = 1, label_rule: str = "sscnet",
                  splits: dict[str, list[str]] | None = None, test_on: str = "val", batch_size: int = 1,
-                 num_workers: int = 0, cache_dir: str | None = None, validate: bool = True) -> None:
+                 num_workers: int = 0, cache_dir: str | None = None, validate: bool = True,
+                 train_fraction: float = 1.0) -> None:
         splits = {k: [str(s) for s in v] for k, v in (splits or SPLITS).items()}
         self.reader = self.make_reader(root, image_size, depth_root, lidar, temporal_offset, label_scale, label_rule,
                                        cache_dir)
-        super().__init__(root, splits, test_on, batch_size, num_workers, cache_dir, validate)
+        super().__init__(root, splits, test_on, batch_size, num_workers, cache_dir, validate, train_fraction)
 
     def make_reader(self, root, image_size, depth_root, lidar, temporal_offset, label_scale, label_rule, cache_dir):
         if label_rule not in ("sscnet", "majority"):

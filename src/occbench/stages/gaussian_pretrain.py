@@ -34,8 +34,8 @@ from occbench.losses.photometric import edge_aware_smoothness, reprojection_loss
 from occbench.metrics import Occ3DMetrics
 from occbench.models.feature_adapters import StageAdapters
 from occbench.models.gaussian_transformer import GaussianOccupancyNet, Gaussians
-from occbench.stages.common import build_optimizer
-from occbench.stages.occ_eval import occupancy_labels, voxelize_gaussians, zero_shot_probabilities
+from occbench.stages.common import build_optimizer, total_loss
+from occbench.stages.occ_eval import occ3d_scalars, occupancy_labels, voxelize_gaussians, zero_shot_probabilities
 
 FEATURE_SUPS = ("teacher", "resnet", "none")
 DEPTH_SUPS = ("teacher", "warp", "smooth", "lidar")
@@ -329,24 +329,22 @@ class GaussianPretrainStage(L.LightningModule):
             terms["smooth"] = w["smooth"] * edge_aware_smoothness(depth[:, None], targets["img"])
         return terms, outputs
 
-    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor | None:
         layers, stages = self(batch)
         targets = self._targets(batch)
         supervised = layers if self.hparams.supervise_layers == "all" else layers[-1:]
-        total = 0.0
-        logs = {}
+        named = {}
         for i, gaussians in enumerate(supervised):
             terms, _ = self.layer_losses(gaussians, batch, targets, stages)
             for name, value in terms.items():
-                if not torch.isfinite(value):
-                    raise FloatingPointError(f"non-finite training loss term '{name}' (decoder layer {i}) at "
-                                             f"step {self.global_step}")
-                logs[f"train/{name}/{i}" if len(supervised) > 1 else f"train/{name}"] = value.detach()
-                total = total + value
-        if not isinstance(total, torch.Tensor):
+                named[f"{name}/{i}" if len(supervised) > 1 else name] = value
+        if not named:
             raise ValueError("no loss term is active: set model.feature_sup or model.depth_sup")
+        total = total_loss(self, named, batch, batch_idx)
+        if total is None:
+            return None
         batch_size = batch["img"].shape[0]
-        self.log_dict(logs, batch_size=batch_size)
+        self.log_dict({f"train/{k}": v.detach() for k, v in named.items()}, batch_size=batch_size)
         self.log("train/loss", total.detach(), prog_bar=True, batch_size=batch_size)
         return total
 
@@ -362,6 +360,12 @@ class GaussianPretrainStage(L.LightningModule):
         scores = voxel_values if self.zero_shot else None
         return occupancy_labels(density, self.hparams.density_threshold, self.info.free_index, scores), density
 
+    @torch.no_grad()
+    def predict_voxels(self, batch: dict) -> torch.Tensor:
+        """Occ3D labels ``[B, X, Y, Z]`` of the last decoder layer (what ``occbench.export`` writes)."""
+        layers, _ = self(batch)
+        return self.predict_labels(layers[-1])[0]
+
     def _eval_step(self, batch: dict, batch_idx: int, split: str) -> None:
         layers, stages = self(batch)
         labels, _ = self.predict_labels(layers[-1])
@@ -371,9 +375,7 @@ class GaussianPretrainStage(L.LightningModule):
 
     def _eval_epoch_end(self, split: str) -> None:
         values = self.metrics[split].compute()
-        self.log(f"{split}/iou", values["iou"])
-        if self.zero_shot:
-            self.log(f"{split}/miou", values["miou"])
+        self.log_dict(occ3d_scalars(values, split, self.info.class_names, self.info.free_index, self.zero_shot))
         self.metrics[split].reset()
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:

@@ -85,3 +85,15 @@ def occupancy_labels(density: torch.Tensor, threshold: float, free_index: int,
         scores[..., free_index] = float("-inf")
         semantic = scores.argmax(dim=-1)
     return torch.where(occupied, semantic, torch.full_like(semantic, free_index))
+
+
+def occ3d_scalars(values: dict, split: str, class_names: list[str], free_index: int,
+                  semantic: bool) -> dict[str, torch.Tensor]:
+    """What an Occ3D stage logs from ``Occ3DMetrics.compute()``: ``<split>/iou`` and, when the
+    predictions carry semantics, ``<split>/miou`` and ``<split>/class/<name>`` for every non-free class."""
+    scalars = {f"{split}/iou": values["iou"]}
+    if semantic:
+        scalars[f"{split}/miou"] = values["miou"]
+        scalars.update({f"{split}/class/{name}": values["iou_per_class"][i]
+                        for i, name in enumerate(class_names) if i != free_index})
+    return scalars

@@ -22,9 +22,9 @@ from occbench.losses.ssc import class_weights
 from occbench.metrics import Occ3DMetrics
 from occbench.models.gaussian_transformer import Gaussians
 from occbench.models.semantic_head import SemanticHead
-from occbench.stages.common import build_optimizer
+from occbench.stages.common import build_optimizer, total_loss
 from occbench.stages.gaussian_pretrain import GaussianPretrainStage
-from occbench.stages.occ_eval import occupancy_labels, voxelize_gaussians
+from occbench.stages.occ_eval import occ3d_scalars, occupancy_labels, voxelize_gaussians
 
 # Pre-training options that only matter for loading external weights: the checkpoint's state dict
 # restores every parameter, so the network is rebuilt without them.
@@ -127,7 +127,7 @@ class SemanticTuningStage(L.LightningModule):
         g = self.gaussians(batch)
         return voxelize_gaussians(g, g.features, self.info.grid)
 
-    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
+    def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor | None:
         _, features = self.voxelize(batch)
         labels = batch["voxel_label"]
         occupied = (labels != self.info.free_index) & (labels != self.info.ignore_index)
@@ -135,13 +135,18 @@ class SemanticTuningStage(L.LightningModule):
         logits = self._logits(features[occupied])
         ce = F.cross_entropy(logits, target, weight=self.ce_weight) if target.numel() else logits.sum() * 0.0
         lovasz = lovasz_softmax(logits.softmax(-1), target, ignore_index=self.info.ignore_index)
-        loss = ce + self.hparams.lovasz_weight * lovasz
-        if not torch.isfinite(loss):
-            raise FloatingPointError(f"non-finite semantic tuning loss (ce={ce.item()}, lovasz={lovasz.item()})")
+        loss = total_loss(self, {"ce": ce, "lovasz": self.hparams.lovasz_weight * lovasz}, batch, batch_idx)
+        if loss is None:
+            return None
         batch_size = labels.shape[0]
         self.log_dict({"train/ce": ce.detach(), "train/lovasz": lovasz.detach()}, batch_size=batch_size)
         self.log("train/loss", loss.detach(), prog_bar=True, batch_size=batch_size)
         return loss
+
+    @torch.no_grad()
+    def predict_voxels(self, batch: dict) -> torch.Tensor:
+        """Occ3D labels ``[B, X, Y, Z]`` (what ``occbench.export`` writes)."""
+        return self.predict_labels(batch)
 
     def predict_labels(self, batch: dict) -> torch.Tensor:
         """Occ3D labels ``[B, X, Y, Z]``: free by density, classes by the semantic head."""
@@ -153,7 +158,7 @@ class SemanticTuningStage(L.LightningModule):
 
     def _eval_epoch_end(self, split: str) -> None:
         values = self.metrics[split].compute()
-        self.log_dict({f"{split}/iou": values["iou"], f"{split}/miou": values["miou"]})
+        self.log_dict(occ3d_scalars(values, split, self.info.class_names, self.info.free_index, semantic=True))
         self.metrics[split].reset()
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:

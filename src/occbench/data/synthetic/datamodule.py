@@ -19,6 +19,7 @@ from occbench.data.info import DatasetInfo
 from occbench.data.sampling import make_loader
 from occbench.data.synthetic.generator import SPLITS, SyntheticConfig, generate_labels, generate_sample
 from occbench.data.synthetic.standins import class_prototypes
+from occbench.errors import ConfigError
 
 _IMAGES = ("img", "img_prev", "img_next")
 
@@ -133,6 +134,8 @@ class SyntheticDataModule(L.LightningDataModule):
         supersample: label supersamples per voxel edge.
         dynamic: whether vehicles and pedestrians move between frames.
         shuffle: shuffle the training split.
+        train_fraction: use the first ``round(train_fraction · num_train)`` training samples (semantic
+            tuning trains on half of the training set in the thesis).
     """
 
     def __init__(self, rig: str = "mono", image_size: Sequence[int] = (96, 320), voxel_size: float = 0.8,
@@ -140,12 +143,15 @@ class SyntheticDataModule(L.LightningDataModule):
                  num_workers: int = 0, seed: int = 0, cache_dir: str | os.PathLike | None = None,
                  depth_noise: str | None = None, teacher_dim: int = 512, lidar_beams: int = 32,
                  lidar_azimuths: int = 1024, supersample: int = 2, dynamic: bool = True, shuffle: bool = True,
-                 pin_memory: bool = False) -> None:
+                 pin_memory: bool = False, train_fraction: float = 1.0) -> None:
         super().__init__()
+        if not 0.0 < train_fraction <= 1.0:
+            raise ConfigError(f"data.train_fraction={train_fraction}: expected a fraction in (0, 1]")
         self.config = SyntheticConfig(rig=rig, image_size=tuple(image_size), voxel_size=voxel_size, seed=seed,
                                       depth_noise=depth_noise, teacher_dim=teacher_dim, lidar_beams=lidar_beams,
                                       lidar_azimuths=lidar_azimuths, supersample=supersample, dynamic=dynamic)
-        self.sizes = {"train": int(num_train), "val": int(num_val), "test": int(num_test)}
+        self.sizes = {"train": max(1, round(int(num_train) * train_fraction)), "val": int(num_val),
+                      "test": int(num_test)}
         self.batch_size = int(batch_size)
         self.num_workers = int(num_workers)
         self.cache_dir = None if cache_dir is None else Path(cache_dir)
