@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from occbench.ablation import ABLATIONS_DIR, Table, load_tables
+from occbench.ablation import ABLATIONS_DIR, Row, Table, load_tables
 from occbench.errors import OccbenchError
 from occbench.utils import atomic_write_text, read_json
 
@@ -74,6 +74,19 @@ def collect(table: Table, results: Path, scale: str) -> dict[str, RowResult]:
     return out
 
 
+def bench_rows(table: Table, bench_file: Path) -> tuple[Table, dict[str, RowResult]]:
+    """A ``kind: bench`` table with our measured rows (from ``python -m occbench.bench``) appended."""
+    if not bench_file.is_file():
+        return table, {}
+    rows, results = [], {}
+    for entry in read_json(bench_file).get("efficiency", []):
+        name = f"ours_{entry['name']}_{entry['scale']}"
+        rows.append(Row(name=name, label=f"ours: {entry['label']}, scale={entry['scale']} ({entry['memory_kind']})"))
+        results[name] = RowResult(values={m: [float(entry[m])] for m in table.metrics if entry.get(m) is not None},
+                                  data="random batches", scale=entry["scale"])
+    return replace(table, rows=table.rows + tuple(rows)), results
+
+
 def _fmt(value: float | None, std: float | None = None, signed: bool = False) -> str:
     if value is None:
         return MISSING
@@ -109,7 +122,7 @@ def build_frame(table: Table, results: dict[str, RowResult]) -> pd.DataFrame:
             if metric not in headline:
                 record[metric] = f"{_fmt(mine)} / {_fmt(row.paper.get(metric))}"
                 continue
-            if table.kind == "train":
+            if table.kind != "reference":
                 record[f"{metric} (ours)"] = _fmt(mine, ours.std(metric) if ours else None)
             record[f"{metric} (paper)"] = _fmt(row.paper.get(metric))
             if ref is not None:
@@ -216,7 +229,11 @@ def report(scale: str = "smoke", results_dir: str | Path = "results", out: str |
              "dataset was configured); the paper's numbers are as printed.", "",
              "| table | source | rows with results | deltas agreeing in sign with the paper |", "|---|---|---|---|"]
     for table in load_tables(tables, ablations_dir):
-        results = collect(table, results_dir, scale) if table.kind == "train" else {}
+        results = {}
+        if table.kind == "train":
+            results = collect(table, results_dir, scale)
+        elif table.kind == "bench":
+            table, results = bench_rows(table, results_dir / "bench.json")
         frame = write_table(table, results, out, scale)
         done = sum(1 for r in results.values() if r.seeds)
         agree, compared = sign_counts(frame)

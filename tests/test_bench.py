@@ -1,0 +1,169 @@
+"""Optimised hot paths against naive loops (values and gradients), and the bench CLI.
+
+The renderer and the voxelizer are checked against their references in tests/test_gaussians.py
+(``rasterize_dense_reference``, a dense voxel computation; values and gradients); here: Lift-Splat, 3-D
+deformable attention and the synthetic ray caster.
+"""
+
+import json
+import math
+
+import pytest
+import torch
+
+from occbench import bench
+from occbench.benchref import deform_attn3d_loop_reference, lift_splat_loop_reference, render_cameras_loop_reference
+from occbench.data.synthetic.generator import SyntheticConfig, sample_rng
+from occbench.data.synthetic.render import render_cameras
+from occbench.data.synthetic.scene import generate_scene
+from occbench.geometry.grid import GridSpec
+from occbench.geometry.lifting import lift_splat
+from occbench.nn.deform_attn import DeformAttn3D
+
+# Camera at (0.3, -0.2, 0.1) in the ego frame looking along +x (OpenCV axes), slightly yawed.
+_YAW = 0.1
+CAM_FROM_EGO = torch.tensor([[math.sin(_YAW), -math.cos(_YAW), 0.0, 0.0], [0.0, 0.0, -1.0, 0.0],
+                             [math.cos(_YAW), math.sin(_YAW), 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+CAM_FROM_EGO[:3, 3] = -CAM_FROM_EGO[:3, :3] @ torch.tensor([0.3, -0.2, 0.1])
+K = torch.tensor([[7.3, 0.0, 8.1], [0.0, 7.1, 5.9], [0.0, 0.0, 1.0]])
+
+
+def _lift_inputs(seed: int = 0):
+    gen = torch.Generator().manual_seed(seed)
+    b, c, h, w, d = 2, 3, 3, 4, 5
+    feat = torch.randn(b, c, h, w, generator=gen, dtype=torch.float64, requires_grad=True)
+    prob = torch.rand(b, d, h, w, generator=gen, dtype=torch.float64, requires_grad=True)
+    centers = torch.tensor([1.3, 2.1, 3.7, 5.2, 7.9], dtype=torch.float64)
+    Ks = torch.stack([K, K * torch.tensor([[1.1], [0.9], [1.0]])]).double()
+    poses = CAM_FROM_EGO.expand(b, 4, 4).double()
+    grid = GridSpec((0.0, -3.0, -1.5), 0.7, (12, 9, 5))
+    return feat, prob, centers, Ks, poses, 4, grid
+
+
+def _lift_points_loop(feat, prob, centers, Ks, poses, stride, grid) -> torch.Tensor:
+    """Textbook per-point Lift-Splat: every (sample, bin, row, column) frustum point on its own, with the
+    pinhole formulas written out (no matrix inverse of K)."""
+    b, c, h, w = feat.shape
+    out = feat.new_zeros(b, c, *grid.shape)
+    for s in range(b):
+        fx, fy, cx, cy = (float(Ks[s, 0, 0]), float(Ks[s, 1, 1]), float(Ks[s, 0, 2]), float(Ks[s, 1, 2]))
+        rot, trans = poses[s, :3, :3], poses[s, :3, 3]
+        for k, depth in enumerate(centers.tolist()):
+            for i in range(h):
+                for j in range(w):
+                    u, v = (j + 0.5) * stride, (i + 0.5) * stride
+                    cam = torch.tensor([(u - cx) / fx * depth, (v - cy) / fy * depth, depth], dtype=feat.dtype)
+                    ego = rot.T @ (cam - trans)
+                    idx = [math.floor((float(ego[a]) - grid.origin[a]) / grid.voxel_size[a]) for a in range(3)]
+                    if all(0 <= idx[a] < grid.shape[a] for a in range(3)):
+                        out[s, :, idx[0], idx[1], idx[2]] += prob[s, k, i, j] * feat[s, :, i, j]
+    return out
+
+
+def _grads(out: torch.Tensor, inputs: list[torch.Tensor], seed: int = 1) -> list[torch.Tensor]:
+    weight = torch.randn(out.shape, generator=torch.Generator().manual_seed(seed), dtype=out.dtype)
+    return torch.autograd.grad((out * weight).sum(), inputs)
+
+
+def test_lift_splat_matches_per_point_and_per_pixel_loops():
+    args = _lift_inputs()
+    feat, prob = args[0], args[1]
+    fast = lift_splat(*args)
+    points = _lift_points_loop(*args)
+    pixels = lift_splat_loop_reference(*args)
+    assert points.abs().sum() > 0 and (points != 0).any(dim=1).sum() >= 10  # many voxels receive points
+    torch.testing.assert_close(fast, points, rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(pixels, points, rtol=1e-10, atol=1e-10)
+    expected = _grads(points, [feat, prob])
+    for out in (fast, pixels):
+        for got, want in zip(_grads(out, [feat, prob]), expected, strict=True):
+            torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-10)
+
+
+def _attention(seed: int = 0):
+    torch.manual_seed(seed)
+    attn = DeformAttn3D(8, num_heads=2, num_points=3).double()
+    with torch.no_grad():  # offsets of a few voxels that also leave the volume (zero padding)
+        attn.sampling_offsets.weight.normal_(0, 0.6)
+        attn.sampling_offsets.bias.normal_(0, 1.5)
+        attn.attention_weights.weight.normal_(0, 0.5)
+    volume = torch.randn(2, 8, 4, 5, 3, dtype=torch.float64, requires_grad=True)
+    query = torch.randn(2, 7, 8, dtype=torch.float64, requires_grad=True)
+    ref = torch.rand(2, 7, 3, dtype=torch.float64)
+    return attn, query, ref, volume
+
+
+def test_deform_attn3d_matches_per_query_loop_values_and_gradients():
+    attn, query, ref, volume = _attention()
+    fast = attn(query, ref, volume)
+    loop = deform_attn3d_loop_reference(attn, query, ref, volume)
+    torch.testing.assert_close(fast, loop, rtol=1e-10, atol=1e-10)
+    inputs = [query, volume, attn.sampling_offsets.weight, attn.attention_weights.weight, attn.value_proj.weight]
+    for got, want in zip(_grads(fast, inputs), _grads(loop, inputs), strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-8, atol=1e-8)
+    # Chunking the queries changes nothing.
+    torch.testing.assert_close(attn(query, ref, volume, chunk_size=3), fast, rtol=1e-12, atol=1e-12)
+
+
+def test_deform_attn3d_loop_zero_padding_outside_the_volume():
+    attn, query, _, volume = _attention(1)
+    far = torch.full((2, 7, 3), 50.0, dtype=torch.float64)  # every sample far outside: values read zeros
+    expected = attn.output_proj.bias.expand(2, 7, 8)
+    torch.testing.assert_close(deform_attn3d_loop_reference(attn, query, far, volume), expected)
+    torch.testing.assert_close(attn(query, far, volume), expected)
+
+
+@pytest.mark.parametrize("rig", ["mono", "surround"])
+def test_ray_caster_matches_per_primitive_loop(rig):
+    config = SyntheticConfig(rig=rig, image_size=(32, 96) if rig == "mono" else (32, 48),
+                             voxel_size=0.8 if rig == "mono" else 1.6)
+    camera_rig = config.make_rig()
+    scene = generate_scene(config.rig, sample_rng(config, "train", 3), config.frame_dt, camera_rig.ego_height,
+                           config.dynamic)
+    world_from_cam = scene.world_from_ego(1) @ torch.linalg.inv(camera_rig.cam_from_ego)
+    args = (scene, 1, camera_rig.K, world_from_cam, *camera_rig.image_size, config.max_depth)
+    fast, loop = render_cameras(*args), render_cameras_loop_reference(*args)
+    assert (loop["prim"] >= 0).sum() > 50  # objects are hit, not only ground and sky
+    for key in ("rgb", "depth", "kind", "prim"):
+        assert torch.equal(fast[key], loop[key]), key
+
+
+def test_random_sample_passes_the_data_contract_with_the_real_rigs():
+    for exp in ("vishall3d", "gausstr"):
+        cfg = bench.compose(exp, "smoke", bench._data_overrides())
+        info, rig, _ = bench.dataset_info_and_rig(cfg)
+        sample = bench.random_sample(info, rig)  # check_sample inside
+        assert set(sample) == set(info.keys)
+
+
+def test_gpu_estimate_adds_the_parts():
+    est = bench.gpu_estimate(params_m=10.0, trainable_m=5.0, act_amp_mb=100.0, act_fp32_mb=180.0,
+                             train_peak_mb=300.0)
+    mb = 1e6 / 2**20
+    assert est["weights_mb"] == pytest.approx(40 * mb) and est["adamw_mb"] == pytest.approx(40 * mb)
+    assert est["transient_mb"] == pytest.approx(300.0 - 20 * mb - 180.0)
+    parts = sum(v for k, v in est.items() if k != "total_mb")
+    assert est["total_mb"] == pytest.approx(parts)
+
+
+def test_cli_kernels_write_valid_json(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    bench.main(["--only", "voxelizer,lift_splat", "--scale", "smoke", "--repeats", "1", "--json", str(out)])
+    data = json.loads(out.read_text())
+    assert {k["name"] for k in data["kernels"]} == {"voxelizer", "lift_splat"}
+    for row in data["kernels"]:
+        assert row["ratio"] > 0 and row["max_abs_diff"] < 1e-4 and row["scale"] == "smoke"
+    assert data["efficiency"] == [] and data["machine"]["threads"] == 1
+    assert "voxelizer" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_cli_model_in_a_subprocess_gives_efficiency_rows(tmp_path):
+    out = tmp_path / "bench.json"
+    bench.main(["--only", "visfrontier", "--scale", "smoke", "--repeats", "1", "--json", str(out)])
+    data = json.loads(out.read_text())
+    (model,) = data["models"]
+    assert "error" not in model and model["train_s"] > 0 and model["forward_s"] > 0
+    (row,) = data["efficiency"]
+    assert row["name"] == "visfrontier" and row["params_m"] == pytest.approx(model["params_m"], abs=0.01)
+    assert row["memory_mb"] >= 0 and row["seconds"] > 0
