@@ -95,3 +95,21 @@ def test_non_finite_batches_can_be_skipped_and_are_counted(tmp_path):
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["final"]["train/skipped_batches"] == 2 * 4  # two batches in each of the 4 epochs
     assert math.isfinite(metrics["final"]["train/loss"]) and metrics["best"]["value"] is not None
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["+exp=vishall3d", "model.theta_a=-1"], "occbench: error: model.theta_a=-1: the visibility margin must be >= 0"),
+    (["+exp=gausstr", "model.gaussians_per_view=0"], "occbench: error: model.gaussians_per_view=0: at least one"),
+    (["+exp=vishall3d", "data=semantickitti", "data.root={empty}"],
+     "occbench: error: {empty}/sequences/00: missing sequence folder"),
+    (["+exp=vishall3d", "trainer.on_nonfinite=ignore"],
+     "occbench: error: trainer.on_nonfinite='ignore': expected 'stop' or 'skip'"),
+    (["+exp=vishall3d", "model.no_such_knob=1"], "Could not override 'model.no_such_knob'"),
+])
+def test_bad_input_fails_in_one_line_before_training(tmp_path, args, message):
+    (tmp_path / "empty").mkdir()
+    args = [a.format(empty=tmp_path / "empty") for a in args]
+    proc = run("occbench.train", *args, "trainer=debug", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert message.format(empty=tmp_path / "empty") in proc.stderr
+    assert not (tmp_path / "run" / "checkpoints").exists()

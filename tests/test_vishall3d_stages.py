@@ -9,6 +9,7 @@ import torch
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
 from occbench.data.info import DatasetInfo
+from occbench.errors import CheckpointError
 from occbench.geometry.grid import GridSpec
 from occbench.geometry.visibility import OCCLUDED, OUT_OF_VIEW, VISIBLE
 from occbench.models.ssc_head import SSCHead
@@ -170,7 +171,7 @@ def test_stage1_checkpoint_mismatch_names_the_keys(tmp_path: Path) -> None:
 
     with pytest.raises(ValueError, match="'occlusion_mae'"):
         load_stage1_state(_checkpoint(stage, tmp_path / "stage2.ckpt"), stage.net)
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(CheckpointError, match="does not exist"):
         load_stage1_state(tmp_path / "nothing.ckpt", stage.net)
 
 

@@ -13,5 +13,5 @@ class DataError(OccbenchError):
     """A dataset root, file or value does not match what the loader expects."""
 
 
-class CheckpointError(OccbenchError):
+class CheckpointError(OccbenchError, ValueError):
     """A checkpoint belongs to another stage or model shape, or cannot be read."""

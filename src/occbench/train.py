@@ -17,6 +17,7 @@ from typing import Any
 import hydra
 import lightning as L
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import InstantiationException
 from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
@@ -39,6 +40,20 @@ def check_config(cfg: DictConfig) -> None:
         raise ConfigError(f"trainer.on_nonfinite={cfg.trainer.on_nonfinite!r}: expected 'stop' or 'skip'")
     if cfg.monitor_mode not in ("min", "max"):
         raise ConfigError(f"monitor_mode={cfg.monitor_mode!r}: expected 'min' or 'max'")
+
+
+def build(node: DictConfig | dict, key: str, **kwargs: Any) -> Any:
+    """``hydra.utils.instantiate`` that reports bad input as one line: an ``OccbenchError`` raised while
+    building passes through, a ``ValueError`` (a constructor refusing an argument) names the config key."""
+    try:
+        return instantiate(node, **kwargs)
+    except InstantiationException as error:
+        cause = error.__cause__
+        if isinstance(cause, OccbenchError):
+            raise cause from None
+        if isinstance(cause, ValueError):
+            raise ConfigError(f"{key}: {cause}") from None
+        raise
 
 
 def instantiate_group(group: DictConfig | None) -> list[Any]:
@@ -76,9 +91,12 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     atomic_write_text(output_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(resolved_container(cfg))))
 
     L.seed_everything(cfg.seed, workers=True)
-    datamodule: L.LightningDataModule = instantiate(cfg.data)
+    datamodule: L.LightningDataModule = build(cfg.data, "data")
     # A partial, so that DatasetInfo (a dataclass) reaches the stage as is rather than converted to a dict.
-    model: L.LightningModule = instantiate(cfg.model, _partial_=True, _convert_="all")(info=datamodule.info)
+    try:
+        model: L.LightningModule = build(cfg.model, "model", _partial_=True, _convert_="all")(info=datamodule.info)
+    except ValueError as error:  # the stage refusing a knob; its message names the key
+        raise ConfigError(str(error)) from None
     callbacks = [*instantiate_group(cfg.get("callbacks")), EpochSeed(cfg.seed)]
     loggers = instantiate_group(cfg.get("logger"))
     trainer_cfg = OmegaConf.to_container(cfg.trainer, resolve=True)

@@ -123,6 +123,8 @@ class GaussianPretrainStage(L.LightningModule):
         super().__init__()
         self.save_hyperparameters(ignore=["info"])
         self.info = info
+        if gaussians_per_view < 1:
+            raise ValueError(f"model.gaussians_per_view={gaussians_per_view}: at least one Gaussian per view is needed")
         depth_sup = tuple(depth_sup)
         self._check_options(info, feature_input, feature_sup, depth_sup, lidar_loss, gaussian_depth,
                             supervise_layers, render_stride)

@@ -9,6 +9,7 @@ import torch
 from torch import nn
 
 from occbench.data.info import DatasetInfo
+from occbench.errors import CheckpointError
 from occbench.geometry.visibility import VISIBLE
 from occbench.models.occlusion_mae import OcclusionMAE
 from occbench.stages.visfrontier import VisFrontierStage
@@ -36,11 +37,11 @@ def load_stage1_state(path: str | Path, net: nn.Module, prefix: str = "net.") ->
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"stage-1 checkpoint {path} does not exist")
+        raise CheckpointError(f"stage-1 checkpoint {path} does not exist")
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     stage = ckpt.get("occbench_stage") if isinstance(ckpt, dict) else None
     if stage != VisFrontierStage.STAGE:
-        raise ValueError(f"{path} is not a VisFrontierStage checkpoint (its stage is {stage!r}, expected "
+        raise CheckpointError(f"{path} is not a VisFrontierStage checkpoint (its stage is {stage!r}, expected "
                          f"{VisFrontierStage.STAGE!r})")
     state = {k[len(prefix):]: v for k, v in ckpt["state_dict"].items() if k.startswith(prefix)}
     expected = net.state_dict()
@@ -56,7 +57,7 @@ def load_stage1_state(path: str | Path, net: nn.Module, prefix: str = "net.") ->
             problems.append(f"unexpected keys: {_names(unexpected)}")
         if shapes:
             problems.append(f"shape mismatches (checkpoint vs model): {_names(shapes)}")
-        raise ValueError(f"stage-1 checkpoint {path} does not match this VisFrontierNet configuration; "
+        raise CheckpointError(f"stage-1 checkpoint {path} does not match this VisFrontierNet configuration; "
                          + "; ".join(problems))
     return state
 

@@ -57,6 +57,10 @@ class VisFrontierStage(L.LightningModule):
                              f"(metric={info.metric!r}, empty_index={info.empty_index})")
         if info.num_cameras != 1:
             raise ValueError(f"VisHall3D is monocular; dataset {info.name!r} has {info.num_cameras} cameras")
+        if theta_a < 0:
+            raise ValueError(f"model.theta_a={theta_a}: the visibility margin must be >= 0 metres")
+        if visibility not in ("occlusion_aware", "oov_only"):
+            raise ValueError(f"model.visibility={visibility!r}: expected 'occlusion_aware' or 'oov_only'")
         self.info = info
         self.net = VisFrontierNet(
             info.num_classes, info.grid, tuple(info.image_size), empty_index=info.empty_index, stride=stride,
