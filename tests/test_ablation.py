@@ -156,3 +156,21 @@ def test_report_on_fixture_results_with_seeds_and_missing_rows(tmp_path):
     assert (out / "tiny_lr.csv").is_file() and (out / "tiny_lr.tex").is_file() and (out / "tiny_lr.png").is_file()
     index = (out / "index.md").read_text()
     assert "[tiny_lr](tiny_lr.md)" in index and "| 2/3 |" in index
+
+
+@pytest.mark.slow
+def test_a_sweep_through_submitit_local_completes(tmp_path):
+    proc = sweep(tmp_path, "tables=tiny_lr", "launcher=submitit_local", "hydra.launcher.timeout_min=10")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert status(tmp_path) == {"tiny_lr/fast/seed0": "completed", "tiny_lr/same_as_fast/seed0": "shared",
+                                "tiny_lr/slow/seed0": "completed"}
+    assert list((tmp_path / "smoke" / "tiny_lr" / "fast").glob(".submitit/*/*_result.pkl"))  # ran as submitit jobs
+
+
+def test_the_slurm_launcher_config_composes():
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose("train", overrides=["hydra/launcher=slurm"], return_hydra_config=True)
+    launcher = cfg.hydra.launcher
+    assert launcher._target_.endswith("SlurmLauncher") and launcher.max_num_timeout == 3 and launcher.gpus_per_node == 1

@@ -22,7 +22,7 @@ from occbench.utils import read_json
 log = logging.getLogger("occbench.sweep")
 
 LAUNCHERS = {"local": "basic", "basic": "basic", "joblib": "joblib", "submitit_local": "submitit_local",
-             "submitit_slurm": "submitit_slurm"}
+             "submitit_slurm": "slurm"}
 
 
 def job_dir(results: Path, scale: str, job: Job, digest: str) -> Path:
