@@ -164,7 +164,7 @@ def test_a_sweep_through_submitit_local_completes(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert status(tmp_path) == {"tiny_lr/fast/seed0": "completed", "tiny_lr/same_as_fast/seed0": "shared",
                                 "tiny_lr/slow/seed0": "completed"}
-    assert list((tmp_path / "smoke" / "tiny_lr" / "fast").glob(".submitit/*/*_result.pkl"))  # ran as submitit jobs
+    assert len(list((tmp_path / "smoke").glob(".submitit/*/*_result.pkl"))) == 2  # two submitit jobs ran
 
 
 def test_the_slurm_launcher_config_composes():
