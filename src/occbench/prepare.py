@@ -22,9 +22,10 @@ import numpy as np
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from occbench.data.real import SPLITS, RealDataModule, atomic_write_bytes, downsample_labels
+from occbench.data.real import SPLITS, RealDataModule, downsample_labels
 from occbench.errors import ConfigError, OccbenchError
 from occbench.train import CONFIG_DIR
+from occbench.utils import atomic_write_bytes
 
 USAGE = "usage: python -m occbench.prepare <semantickitti|kitti360|occ3d_nuscenes> root=PATH [key=value ...]"
 

@@ -35,6 +35,7 @@ from occbench.data.real import (
     lidar_depth_map,
     read_image,
     read_npy,
+    read_points,
     require_file,
     resize_image,
     resize_map,
@@ -79,7 +80,7 @@ def write_occ3d_prediction(path: str | Path, pred: np.ndarray) -> Path:
     """Write a ``[200, 200, 16]`` prediction as ``<token>.npz`` (``np.savez_compressed``, uint8), atomically."""
     import io
 
-    from occbench.data.real import atomic_write_bytes
+    from occbench.utils import atomic_write_bytes
 
     pred = np.asarray(pred)
     if pred.shape != LABEL_SHAPE or pred.min() < 0 or pred.max() >= OCC3D_NUSCENES.num_classes:
@@ -202,11 +203,7 @@ def build_nuscenes_index(root: Path, version: str, scenes: list[str], gts_dir: P
 
 def read_lidar_points(path: str | Path) -> np.ndarray:
     """A nuScenes ``.pcd.bin`` (float32 x, y, z, intensity, ring per point) → ``[N, 3]`` float64."""
-    path = require_file(path, "LiDAR sweep (.pcd.bin, float32 × 5 per point)")
-    size = path.stat().st_size
-    if size % 20:
-        raise DataError(f"{path}: {size:,} bytes is not a multiple of 20 (float32 x, y, z, intensity, ring)")
-    return np.fromfile(path, dtype="<f4").reshape(-1, 5)[:, :3].astype(np.float64)
+    return read_points(path, 5, ".pcd.bin, float32 x, y, z, intensity, ring per point")
 
 
 class Occ3DReader:

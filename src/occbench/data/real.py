@@ -103,24 +103,13 @@ def read_image(path: str | Path) -> np.ndarray:
         raise DataError(f"{path}: not a readable image (PNG/JPEG expected): {error}") from None
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` through a temporary file in the same folder and a rename (readers never see half)."""
-    import os
-    import tempfile
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+def read_points(path: str | Path, fields: int, layout: str) -> np.ndarray:
+    """A LiDAR scan of little-endian float32 records with ``fields`` values each (x, y, z first) → ``[N, 3]``."""
+    path = require_file(path, f"LiDAR scan ({layout})")
+    size = path.stat().st_size
+    if size % (4 * fields):
+        raise DataError(f"{path}: {size:,} bytes is not a multiple of {4 * fields} ({layout})")
+    return np.fromfile(path, dtype="<f4").reshape(-1, fields)[:, :3].astype(np.float64)
 
 
 # ---------------------------------------------------------------------------------------------- images

@@ -31,7 +31,6 @@ from occbench.data.classes import SEMANTIC_KITTI, ClassTable
 from occbench.data.info import DatasetInfo
 from occbench.data.real import (
     RealDataModule,
-    atomic_write_bytes,
     check_size,
     class_counts,
     downsample_labels,
@@ -41,12 +40,14 @@ from occbench.data.real import (
     read_image,
     read_npy,
     read_packed_bits,
+    read_points,
     read_uint16,
     require_file,
     upsample_labels,
 )
 from occbench.errors import DataError
 from occbench.geometry.grid import GridSpec
+from occbench.utils import atomic_write_bytes
 
 VOXEL_SHAPE = (256, 256, 32)
 NUM_VOXELS = VOXEL_SHAPE[0] * VOXEL_SHAPE[1] * VOXEL_SHAPE[2]
@@ -151,11 +152,7 @@ def read_poses(path: str | Path) -> np.ndarray:
 
 def read_velodyne(path: str | Path) -> np.ndarray:
     """A Velodyne scan ``NNNNNN.bin`` (float32 x, y, z, remission per point) → ``[N, 3]`` float64 points."""
-    path = require_file(path, "LiDAR scan (velodyne .bin, float32 x, y, z, remission)")
-    size = path.stat().st_size
-    if size % 16:
-        raise DataError(f"{path}: {size:,} bytes is not a multiple of 16 (float32 x, y, z, remission per point)")
-    return np.fromfile(path, dtype="<f4").reshape(-1, 4)[:, :3].astype(np.float64)
+    return read_points(path, 4, "velodyne .bin, float32 x, y, z, remission per point")
 
 
 class RecordDataset(Dataset):
