@@ -13,4 +13,3 @@ test_on: test                     # SSCBench's test split is labelled
 batch_size: 1
 num_workers: 4
 cache_dir: null
-train_fraction: 1.0        # share of the training split used (0.5 for semantic tuning, thesis §5.7)

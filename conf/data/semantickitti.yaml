@@ -15,4 +15,3 @@ test_on: val                      # split `trainer.test` evaluates
 batch_size: 1
 num_workers: 4
 cache_dir: null                   # index and class-frequency cache; null = <root>/.occbench
-train_fraction: 1.0        # share of the training split used (0.5 for semantic tuning, thesis §5.7)

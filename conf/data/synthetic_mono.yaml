@@ -17,4 +17,3 @@ lidar_beams: 32
 lidar_azimuths: ${scale.data.lidar_azimuths}
 supersample: 2
 dynamic: true
-train_fraction: 1.0        # share of the training split used (0.5 for semantic tuning, thesis §5.7)

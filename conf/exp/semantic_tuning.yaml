@@ -14,4 +14,4 @@ trainer:
   max_epochs: ${scale.gauss.tuning_epochs}
   gradient_clip_val: 35
 data:
-  train_fraction: 0.5
+  train_fraction: 0.5      # the thesis tunes on half of the training set (every datamodule takes this key)
