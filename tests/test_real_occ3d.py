@@ -174,3 +174,12 @@ def test_prepare_reports_missing_files(nusc_root: Path, tmp_path: Path) -> None:
         (tmp_path / "labels.npz").rename(label)
     assert f"{label}: missing Occ3D labels" in out.getvalue()
     assert "/nonexistent: missing folder (teacher features" in out.getvalue()
+
+
+def test_unknown_class_ids_fail_naming_the_file(tmp_path: Path) -> None:
+    semantics = np.full((200, 200, 16), 17, dtype=np.uint8)
+    semantics[3, 4, 5] = 42
+    mask = np.ones((200, 200, 16), dtype=np.uint8)
+    np.savez_compressed(tmp_path / "labels.npz", semantics=semantics, mask_lidar=mask, mask_camera=mask)
+    with pytest.raises(DataError, match=r"labels.npz: semantics hold class id\(s\) \[42\]"):
+        load_occ3d_labels(tmp_path / "labels.npz")

@@ -290,3 +290,12 @@ def test_export_cli_writes_official_predictions(root: Path, tmp_path: Path) -> N
     x, y, z = np.meshgrid(np.arange(256), np.arange(256), np.arange(32), indexing="ij")
     np.testing.assert_array_equal(load_voxel_labels(path), (x + y + z) % 20)
     assert export_main(["split=test"]) == 2
+
+
+def test_unknown_raw_label_ids_fail_naming_the_file(tmp_path: Path) -> None:
+    from fixtures_real import raw_label_bytes
+
+    path = tmp_path / "000000.label"
+    path.write_bytes(raw_label_bytes({(1, 2, 3): 10, (4, 5, 6): 777}))  # 10 = car; 777 is no SemanticKITTI id
+    with pytest.raises(DataError, match=r"000000.label: raw label id\(s\) \[777\] are not in the semantickitti"):
+        load_voxel_labels(path)

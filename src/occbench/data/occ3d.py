@@ -72,6 +72,11 @@ def load_occ3d_labels(npz_path: str | Path) -> dict[str, np.ndarray]:
     for key, value in arrays.items():
         if value.shape != LABEL_SHAPE:
             raise DataError(f"{path}: {key} of shape {value.shape}, expected {LABEL_SHAPE}")
+    semantics = arrays["semantics"]
+    unknown = np.unique(semantics[(semantics >= OCC3D_NUSCENES.num_classes) & (semantics != 255)])
+    if unknown.size:
+        raise DataError(f"{path}: semantics hold class id(s) {unknown[:8].tolist()}; Occ3D-nuScenes ids are "
+                        f"0..{OCC3D_NUSCENES.num_classes - 1} (17 = free) or 255")
     return {"semantics": arrays["semantics"].astype(np.uint8), "mask_lidar": arrays["mask_lidar"].astype(bool),
             "mask_camera": arrays["mask_camera"].astype(bool)}
 

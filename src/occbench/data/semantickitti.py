@@ -82,6 +82,12 @@ def load_voxel_labels(label_file: str | Path, invalid_file: str | Path | None = 
         ``[256, 256, 32]`` uint8 with values in ``0..C-1`` or 255.
     """
     raw = read_uint16(label_file, NUM_VOXELS, "SemanticKITTI voxel labels")
+    known = np.zeros(1 << 16, dtype=bool)
+    known[list(table.learning_map)] = True
+    if not known[raw].all():
+        unknown = np.unique(raw[~known[raw]])
+        raise DataError(f"{label_file}: raw label id(s) {unknown[:8].tolist()} are not in the {table.name} "
+                        f"learning map (expected one of {sorted(table.learning_map)[:6]}...)")
     labels = _completion_lut(table)[raw]
     if invalid_file is not None:
         labels[read_packed_bits(invalid_file, NUM_VOXELS).astype(bool)] = table.ignore_index
