@@ -299,3 +299,10 @@ def test_unknown_raw_label_ids_fail_naming_the_file(tmp_path: Path) -> None:
     path.write_bytes(raw_label_bytes({(1, 2, 3): 10, (4, 5, 6): 777}))  # 10 = car; 777 is no SemanticKITTI id
     with pytest.raises(DataError, match=r"000000.label: raw label id\(s\) \[777\] are not in the semantickitti"):
         load_voxel_labels(path)
+
+
+def test_an_image_that_does_not_fit_the_calibration_fails_naming_both(tmp_path: Path) -> None:
+    write_semantickitti(tmp_path, image_hw=(120, 400))  # P2's principal point (601.9, 183.1) lies outside
+    dm = SemanticKITTIDataModule(str(tmp_path), splits=SPLITS, depth_root=None)
+    with pytest.raises(DataError, match=r"000000.png: a 400×120 image does not fit the calibration .*calib.txt"):
+        dm.dataset("train")[0]

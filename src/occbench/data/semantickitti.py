@@ -352,6 +352,10 @@ class SemanticKITTIReader:
         sequence, frame = record["sequence"], record["frame"]
         img, native = self.load_image(sequence, frame)
         K, cam_from_ego = self.camera(sequence)
+        if not (0 < K[0, 2] < native[1] and 0 < K[1, 2] < native[0]):
+            raise DataError(f"{self.image_path(sequence, frame)}: a {native[1]}×{native[0]} image does not fit the "
+                            f"calibration (principal point {K[0, 2]:.1f}, {K[1, 2]:.1f} from "
+                            f"{self.calib_path(sequence)})")
         sample: dict[str, Any] = {
             "img": img[None],
             "K": torch.from_numpy(K).float()[None],
