@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import torch
 
-from occbench.data.synthetic.render import _entry, _local_rays, _primitive_table, cast, shade
+from occbench.data.synthetic.render import _entry, _local_rays, _primitive_table, cast, hits_to_images
 from occbench.data.synthetic.scene import Scene
 from occbench.geometry.grid import GridSpec
 from occbench.nn.deform_attn import DeformAttn3D
@@ -158,11 +158,4 @@ def render_cameras_loop_reference(scene: Scene, frame: int, K: torch.Tensor, wor
         prim = torch.where(nearer, index, prim)
     rays = torch.nonzero(prim >= 0, as_tuple=True)[0]
     hits = cast(scene, frame, origins, dirs, prim[rays], rays, far)
-    rgb = shade(scene, hits, dirs)
-    depth = torch.where(torch.isfinite(hits.t), hits.t, torch.zeros_like(hits.t))
-    return {
-        "rgb": rgb.reshape(3, views, height, width).transpose(0, 1).contiguous(),
-        "depth": depth.reshape(views, height, width),
-        "kind": hits.kind.reshape(views, height, width),
-        "prim": hits.prim.reshape(views, height, width),
-    }
+    return hits_to_images(scene, hits, dirs, views, height, width)

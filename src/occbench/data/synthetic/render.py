@@ -375,14 +375,7 @@ def render_cameras(scene: Scene, frame: int, K: torch.Tensor, world_from_cam: to
     pair_prim = item % n
     pair_ray = (item // n) * (height * width) + pixel
     hits = cast(scene, frame, origins, dirs, pair_prim, pair_ray, far)
-    rgb = shade(scene, hits, dirs)
-    depth = torch.where(torch.isfinite(hits.t), hits.t, torch.zeros_like(hits.t))
-    return {
-        "rgb": rgb.reshape(3, views, height, width).transpose(0, 1).contiguous(),
-        "depth": depth.reshape(views, height, width),
-        "kind": hits.kind.reshape(views, height, width),
-        "prim": hits.prim.reshape(views, height, width),
-    }
+    return hits_to_images(scene, hits, dirs, views, height, width)
 
 
 def spinning_rects(corners: torch.Tensor, world_from_sensor: torch.Tensor, elevations: torch.Tensor,
@@ -426,3 +419,16 @@ def spinning_rects(corners: torch.Tensor, world_from_sensor: torch.Tensor, eleva
     r1 = torch.searchsorted(tan_e, tan_hi.contiguous(), right=True)
     rects = torch.stack([r0, r1, c0.long(), c1.long()], dim=-1)
     return torch.where(keep[..., None] & (c1 > c0)[..., None], rects, torch.zeros_like(rects)).reshape(-1, 4)
+
+
+def hits_to_images(scene, hits, dirs: torch.Tensor, views: int, height: int, width: int) -> dict:
+    """Per-ray hits (one per pixel of ``views`` images) → ``rgb [V,3,H,W]``, ``depth``, ``kind``, ``prim [V,H,W]``
+    (depth 0 where a ray hits nothing)."""
+    rgb = shade(scene, hits, dirs)
+    depth = torch.where(torch.isfinite(hits.t), hits.t, torch.zeros_like(hits.t))
+    return {
+        "rgb": rgb.reshape(3, views, height, width).transpose(0, 1).contiguous(),
+        "depth": depth.reshape(views, height, width),
+        "kind": hits.kind.reshape(views, height, width),
+        "prim": hits.prim.reshape(views, height, width),
+    }
