@@ -34,7 +34,6 @@ class AblationSweeperConf:
     ablations_dir: str = str(ABLATIONS_DIR)
 
 
-
 ConfigStore.instance().store(group="hydra/sweeper", name="ablation", node=AblationSweeperConf, provider="occbench")
 
 
@@ -70,6 +69,9 @@ class AblationSweeper(Sweeper):
         status: dict[str, dict] = {}
         runs: dict[str, Path] = {}  # config hash → the directory that computes it in this sweep
         job_idx = 0
+        # This sweep's status, rewritten after every layer so that an interrupted sweep still says what it did.
+        summary = self.results / self.scale / "sweep_status.json"
+        atomic_write_json(summary, status)
         for layer in layers:
             launch: list[tuple[Job, Path, list[str]]] = []
             twins: list[tuple[Job, Path, Path]] = []
@@ -104,13 +106,11 @@ class AblationSweeper(Sweeper):
                     status[f"{job.key}/seed{job.seed}"] = self._record(job, run_dir, ret, checkpoints)
             for job, run_dir, twin in twins:
                 status[f"{job.key}/seed{job.seed}"] = self._link(job, run_dir, twin, checkpoints)
-        summary = self.results / self.scale / "sweep_status.json"
-        atomic_write_json(summary, status)
+            atomic_write_json(summary, status)
         states = ("completed", "skipped", "shared", "failed")
         counts = {s: sum(v["status"] == s for v in status.values()) for s in states}
         log.info("sweep finished: %s (details in %s)", counts, summary)
         return status
-
 
     @staticmethod
     def _record(job: Job, run_dir: Path, ret, checkpoints: dict) -> dict:
