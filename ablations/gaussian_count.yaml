@@ -1,5 +1,6 @@
-# More and smaller Gaussians (thesis §5.6, table 7): 2400 Gaussians (400 per view instead of 300)
-# with a 37.5% smaller maximum scale (max_scale_factor=0.625), otherwise as table 6.
+# More and smaller Gaussians (thesis §5.6, table 7): 2400 Gaussians (400 per view instead of 300;
+# scale.gauss.gaussians_per_view_dense, 4/3 of the base count at every scale) with a 37.5% smaller maximum
+# scale (max_scale_factor=0.625), otherwise as table 6.
 #   no_lidar        : as self_supervision/base
 #   lidar           : as self_supervision/base_l
 #   lidar_distilled : as self_supervision/base_d_l
@@ -21,7 +22,7 @@ rows:
       - model.feature_dim=64
       - model.gaussian_depth=mlp
       - "model.depth_sup=[warp]"
-      - model.gaussians_per_view=400
+      - model.gaussians_per_view=${scale.gauss.gaussians_per_view_dense}
       - model.max_scale_factor=0.625
     paper: {iou: 37.17}
   - name: lidar
@@ -34,7 +35,7 @@ rows:
       - model.gaussian_depth=mlp
       - "model.depth_sup=[warp,lidar]"
       - model.lidar_loss=l1
-      - model.gaussians_per_view=400
+      - model.gaussians_per_view=${scale.gauss.gaussians_per_view_dense}
       - model.max_scale_factor=0.625
     paper: {iou: 36.1}
   - name: lidar_distilled
@@ -47,7 +48,7 @@ rows:
       - model.gaussian_depth=mlp
       - "model.depth_sup=[warp,lidar]"
       - model.lidar_loss=l1
-      - model.gaussians_per_view=400
+      - model.gaussians_per_view=${scale.gauss.gaussians_per_view_dense}
       - model.max_scale_factor=0.625
     paper: {iou: 41.0}
     needs: [replace_featup/rn_bb]
