@@ -16,6 +16,7 @@ from typing import Any
 
 import hydra
 import lightning as L
+import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
 from hydra.types import RunMode
@@ -138,7 +139,8 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     if trainer.is_global_zero:
         # metrics.json marks a finished run; it holds no timings, so identical runs give identical files.
         atomic_write_json(output_dir / "metrics.json", result)
-        atomic_write_json(output_dir / "run_info.json", {"seconds": time.time() - started, "argv": sys.argv})
+        atomic_write_json(output_dir / "run_info.json", {"seconds": time.time() - started, "argv": sys.argv,
+                                                         "torch_threads": torch.get_num_threads()})
         print_summary(result)
     return result
 
