@@ -344,6 +344,24 @@ def test_voxelize_matches_dense_computation():
         torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-10)
 
 
+def test_voxelize_thin_rotated_gaussians_in_float32_match_dense_float64():
+    """Needle-like Gaussians make the tails of their boxes reach exp(−½q) far below the float32 range."""
+    grid = GridSpec((-1.0, -1.0, -0.5), 0.1, (20, 20, 10))
+    gen = torch.Generator().manual_seed(3)
+    means = torch.tensor(grid.origin, dtype=F64) + torch.rand(6, 3, generator=gen, dtype=F64) * torch.tensor(
+        [2.0, 2.0, 1.0], dtype=F64)
+    covs = covariance(torch.tensor([[0.6, 0.04, 0.04]], dtype=F64).repeat(6, 1),
+                      torch.randn(6, 4, generator=gen, dtype=F64))
+    opac, feats = torch.rand(6, generator=gen, dtype=F64), torch.randn(6, 3, generator=gen, dtype=F64)
+    ref = dense_voxelize(means, covs, opac, feats, grid)
+    got = voxelize(*(t.float() for t in (means, covs, opac, feats)), grid)
+    tails = (ref[0] > 0) & (ref[0] < 1e-40)  # in a box, below float32's smallest normal number
+    assert ref[0].max() > 0.1 and tails.sum() > 100
+    for a, b in zip(got, ref, strict=True):
+        assert torch.isfinite(a).all()
+        torch.testing.assert_close(a.double(), b, atol=1e-5, rtol=1e-4)
+
+
 def test_voxelize_gaussian_outside_grid_contributes_nothing():
     grid = GridSpec((0.0, 0.0, 0.0), 1.0, (4, 4, 4))
     density, feats = voxelize(torch.tensor([[10.0, 2, 2]], dtype=F64), 0.04 * torch.eye(3, dtype=F64)[None],

@@ -38,60 +38,70 @@ def box_index_ranges(means: torch.Tensor, covariances: torch.Tensor,
     return lo, hi
 
 
-def _render_blocks(gid: torch.Tensor, slot_valid: torch.Tensor, cx: torch.Tensor, cy: torch.Tensor,
-                   cz: torch.Tensor, means: torch.Tensor, precision: torch.Tensor, half: torch.Tensor,
-                   opacities: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
-    """Dense evaluation of ``B`` blocks of ``t³`` voxels against their ``K`` listed Gaussians.
+# Weights below e^FLOOR (≈ 2e-35) are raised to it: exp of smaller arguments yields denormals or zero, which
+# x86 computes ~30× slower, and the padded and out-of-box evaluations would all take that path.
+_FLOOR = -80.0
+_MASKED = 1.0e4  # subtracted from −½q outside a Gaussian's box: exp then gives exactly e^FLOOR
+
+
+def _render_slabs(gid: torch.Tensor, slot_valid: torch.Tensor, cx: torch.Tensor, cy: torch.Tensor,
+                  cz: torch.Tensor, params: torch.Tensor, weighted: torch.Tensor,
+                  eps: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Dense evaluation of ``B`` slabs of ``1 × t × Z`` voxels against their ``K`` listed Gaussians.
 
     Args:
         gid: ``[B, K]`` Gaussian ids, ``slot_valid`` ``[B, K]`` false on padding slots.
-        cx, cy, cz: ``[B, t]`` voxel-centre coordinates of each block along each axis.
-        means ``[N, 3]``, precision ``[N, 6]`` (``P00, P11, P22, P01, P02, P12`` of ``Σ⁻¹``), half ``[N, 3]``
-        (``3σ`` per axis), opacities ``[N]``, features ``[N, F]``.
+        cx ``[B]``, cy ``[B, t]``, cz ``[Z]``: voxel-centre coordinates of each slab.
+        params: ``[N, 12]`` per Gaussian: mean (3), ``P00, P11, P22, P01, P02, P12`` of ``Σ⁻¹`` (6), ``3σ`` per
+            axis (3).
+        weighted: ``[N, 1 + D]`` opacity × ``[1, features]``.
 
     Returns:
-        ``[B, t³, F]``: ``Σ_k w_k f_k`` per voxel, voxels in ``(x, y, z)`` row-major order.
+        ``density`` ``[B, t·Z]`` and ``features`` ``[B, t·Z, D]`` (normalised), voxels in ``(y, z)`` order.
     """
     b, k = gid.shape
     flat = gid.reshape(-1)
-    mu = means.index_select(0, flat).reshape(b, k, 3, 1)
-    p = precision.index_select(0, flat).reshape(b, k, 6, 1)
-    lim = half.index_select(0, flat).reshape(b, k, 3, 1)
-    dx, dy, dz = cx[:, None] - mu[:, :, 0], cy[:, None] - mu[:, :, 1], cz[:, None] - mu[:, :, 2]  # [B, K, t]
-    # The quadratic form of a voxel box is separable into three 2-D tables; voxels outside the ±3σ box get
-    # +inf there, so their weight exp(−½·inf) is exactly 0.
-    q_xy = (p[:, :, 0, :, None] * (dx * dx)[..., :, None] + p[:, :, 1, :, None] * (dy * dy)[..., None, :]
-            + 2 * p[:, :, 3, :, None] * dx[..., :, None] * dy[..., None, :])
-    q_xz = p[:, :, 2, :, None] * (dz * dz)[..., None, :] + 2 * p[:, :, 4, :, None] * dx[..., :, None] * dz[..., None, :]
-    q_yz = 2 * p[:, :, 5, :, None] * dy[..., :, None] * dz[..., None, :]
+    g = params.index_select(0, flat).view(b, k, 12, 1)
+    dx = cx[:, None, None] - g[:, :, 0]  # [B, K, 1]
+    dy = cy[:, None] - g[:, :, 1]        # [B, K, t]
+    dz = cz - g[:, :, 2]                 # [B, K, Z]
+    p00, p11, p22, p01, p02, p12 = g[:, :, 3:9].unbind(2)
+    # −½q = row(y) + col(z) + cross(y)·dz: the slab's single x folds into the y and z tables.
+    row = -0.5 * (p00 * dx * dx + p11 * dy * dy) - p01 * dx * dy
+    col = -0.5 * p22 * dz * dz - p02 * dx * dz
+    cross = -p12 * dy
     with torch.no_grad():
-        in_x, in_y, in_z = dx.abs() <= lim[:, :, 0], dy.abs() <= lim[:, :, 1], dz.abs() <= lim[:, :, 2]
-        in_xy = in_x[..., :, None] & in_y[..., None, :] & slot_valid[:, :, None, None]
-    q_xy = torch.where(in_xy, q_xy, torch.inf)
-    q_xz = torch.where(in_z[..., None, :], q_xz, torch.inf)
-    q = q_xy[..., None] + q_xz[..., :, None, :] + q_yz[..., None, :, :]  # [B, K, t, t, t]
-    o = opacities.index_select(0, flat).reshape(b, k, 1)
-    w = torch.exp(-0.5 * q.reshape(b, k, -1)) * o
-    return torch.bmm(w.transpose(1, 2), features.index_select(0, flat).reshape(b, k, -1))
+        row_out = (dx.abs() > g[:, :, 9]) | (dy.abs() > g[:, :, 10]) | ~slot_valid[..., None]
+        col_out = dz.abs() > g[:, :, 11]
+    # Subtracting (not replacing) keeps every masked argument below −_MASKED, since −½q ≤ 0 everywhere.
+    row = torch.where(row_out, row - _MASKED, row)
+    col = torch.where(col_out, col - _MASKED, col)
+    arg = (row[..., :, None] + col[..., None, :]).addcmul_(cross[..., :, None], dz[..., None, :])
+    w = arg.clamp_min(_FLOOR).exp_().view(b, k, -1)
+    acc = torch.bmm(w.transpose(1, 2), weighted.index_select(0, flat).view(b, k, -1))
+    # A slab's list holds all of its Gaussians, so it can be normalised here, while it is in cache.
+    density = acc[..., 0]
+    return density, acc[..., 1:] / density.clamp_min(eps)[..., None]
 
 
 def voxelize(means: torch.Tensor, covariances: torch.Tensor, opacities: torch.Tensor, features: torch.Tensor,
-             grid: GridSpec, block_size: int = 4, max_pairs_per_chunk: int = 1 << 18, eps: float = 1e-6,
+             grid: GridSpec, block_size: int = 8, max_pairs_per_chunk: int = 1 << 18, eps: float = 1e-6,
              checkpoint: bool | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Splat Gaussians into a voxel grid (GaussTR's aggregation).
 
     Every voxel centre ``x`` inside a Gaussian's axis-aligned box ``mean ± 3·sqrt(diag Σ)`` receives the
-    weight ``w = o·exp(−½ (x−μ)ᵀ Σ⁻¹ (x−μ))``; ``density = Σ w`` and ``features = Σ w·f / max(density, eps)``.
+    weight ``w = o·exp(−½ (x−μ)ᵀ Σ⁻¹ (x−μ))`` (floored at ``o·e⁻⁸⁰``); ``density = Σ w`` and
+    ``features = Σ w·f / max(density, eps)``.
 
-    Like the renderer, the grid is cut into ``block_size³`` blocks; each block lists the Gaussians whose
-    (clipped) box overlaps it, evaluates the weights densely from separable per-axis tables and
-    accumulates ``[density, features]`` with one batched matrix product, so there is no scatter. Blocks are
-    processed longest list first in chunks of at most ``max_pairs_per_chunk`` voxel–Gaussian evaluations
-    (one block is never split). Peak memory: the padded output ``b·V'·(D+1)`` (``V'`` = grid rounded up to
-    whole blocks, ``b`` bytes per float; twice that with autograd), ``~60·I`` bytes for ``I``
-    block–Gaussian intersections, and ``~4·b·E`` for the ``E`` evaluations of one chunk. With
-    ``checkpoint`` (default: whenever autograd records) chunk intermediates are recomputed in backward
-    instead of being stored.
+    The grid is cut into slabs of ``1 × block_size × Z`` voxels (one x, ``block_size`` consecutive y, the
+    whole column), each a contiguous run of the outputs. Each slab lists the Gaussians whose (clipped) box
+    overlaps it, evaluates their weights densely from per-row and per-column tables and accumulates
+    ``[density, features]`` with one batched matrix product, so there is no scatter. Slabs are processed
+    longest list first in chunks of at most ``max_pairs_per_chunk`` voxel–Gaussian evaluations (one slab
+    is never split). Peak memory: the outputs ``b·V'·(D+1)`` (``V'`` = grid with Y rounded up to whole
+    slabs, ``b`` bytes per float; twice that with autograd), ``~60·I`` bytes for ``I`` slab–Gaussian
+    intersections, and ``~4·b·E`` for the ``E`` evaluations of one chunk. With ``checkpoint`` (default:
+    whenever autograd records) chunk intermediates are recomputed in backward instead of being stored.
 
     Args:
         means: ``[N, 3]`` in the grid's (ego) frame.
@@ -99,7 +109,7 @@ def voxelize(means: torch.Tensor, covariances: torch.Tensor, opacities: torch.Te
         opacities: ``[N]``.
         features: ``[N, D]``.
         grid: target :class:`~occbench.geometry.grid.GridSpec`.
-        block_size: block edge in voxels (a speed knob; results do not depend on it).
+        block_size: slab width along y in voxels (a speed knob; results do not depend on it).
         max_pairs_per_chunk: voxel–Gaussian evaluations per chunk (memory knob).
         checkpoint: recompute chunks in backward (``None``: when gradients are recorded).
 
@@ -114,66 +124,70 @@ def voxelize(means: torch.Tensor, covariances: torch.Tensor, opacities: torch.Te
         checkpoint = torch.is_grad_enabled() and any(
             t.requires_grad for t in (means, covariances, opacities, features))
     t = block_size
-    dim, device, dtype = features.shape[1], means.device, means.dtype
-    blocks = [-(-s // t) for s in grid.shape]
-    n_blocks, vox = blocks[0] * blocks[1] * blocks[2], t**3
-    # Column 0 accumulates the density, columns 1.. the weighted features.
-    out = torch.zeros(blocks[0], t, blocks[1], t, blocks[2], t, 1 + dim, device=device, dtype=dtype)
+    (nx, ny, nz), dim, device, dtype = grid.shape, features.shape[1], means.device, means.dtype
+    n_by = -(-ny // t)
     lo, hi = box_index_ranges(means, covariances, grid)
     with torch.no_grad():
-        b_lo, b_hi = torch.div(lo, t, rounding_mode="floor"), torch.div(hi, t, rounding_mode="floor")
-        span = (b_hi - b_lo + 1).clamp_min(0) * (hi >= lo).all(-1, keepdim=True)
-        counts = span.prod(-1)
+        by_lo, by_hi = torch.div(lo[:, 1], t, rounding_mode="floor"), torch.div(hi[:, 1], t, rounding_mode="floor")
+        span_x, span_y = (hi[:, 0] - lo[:, 0] + 1).clamp_min(0), (by_hi - by_lo + 1).clamp_min(0)
+        counts = span_x * span_y * (hi[:, 2] >= lo[:, 2])
         total = int(counts.sum())
+        # One entry per (Gaussian, slab) intersection, grouped by slab; slab x·n_by + by is one output row.
+        owner = torch.repeat_interleave(torch.arange(means.shape[0], device=device), counts)
+        local = torch.arange(total, device=device) - (torch.cumsum(counts, 0) - counts)[owner]
+        ext = span_y[owner]
+        slab_id = (lo[owner, 0] + local // ext) * n_by + by_lo[owner] + local % ext
+        sorted_gid = owner[torch.argsort(slab_id, stable=True)]
+        slab_count = torch.bincount(slab_id, minlength=nx * n_by)
+        slab_start = torch.cumsum(slab_count, 0) - slab_count
+        busy = torch.nonzero(slab_count, as_tuple=True)[0]
+        busy = busy[torch.argsort(slab_count[busy], descending=True, stable=True)]
+        busy_count = slab_count[busy].tolist()
+    # Rows no Gaussian touches are zeroed alone: every other row is written exactly once.
+    density = torch.empty(nx * n_by, t * nz, device=device, dtype=dtype)
+    feats = torch.empty(nx * n_by, t * nz, dim, device=device, dtype=dtype)
+    idle = (slab_count == 0).nonzero(as_tuple=True)[0]
+    density.index_fill_(0, idle, 0)
+    feats.index_fill_(0, idle, 0)
     if total > 0:
         origin = torch.tensor(grid.origin, dtype=dtype, device=device)
         size = torch.tensor(grid.voxel_size, dtype=dtype, device=device)
         inv = torch.linalg.inv(covariances)
         precision = torch.stack([inv[:, 0, 0], inv[:, 1, 1], inv[:, 2, 2], 0.5 * (inv[:, 0, 1] + inv[:, 1, 0]),
                                  0.5 * (inv[:, 0, 2] + inv[:, 2, 0]), 0.5 * (inv[:, 1, 2] + inv[:, 2, 1])], dim=-1)
-        ones_features = torch.cat([torch.ones_like(features[:, :1]), features], dim=-1)
+        half = 3 * torch.diagonal(covariances, dim1=-2, dim2=-1).detach().clamp_min(0).sqrt()
+        params = torch.cat([means, precision, half], dim=-1)
+        weighted = opacities[:, None] * torch.cat([torch.ones_like(features[:, :1]), features], dim=-1)
         with torch.no_grad():
-            half = 3 * torch.diagonal(covariances, dim1=-2, dim2=-1).clamp_min(0).sqrt()
-            # One entry per (Gaussian, block) intersection, grouped by block.
-            owner = torch.repeat_interleave(torch.arange(means.shape[0], device=device), counts)
-            local = torch.arange(total, device=device) - (torch.cumsum(counts, 0) - counts)[owner]
-            ext = span[owner]
-            bz = b_lo[owner, 2] + local % ext[:, 2]
-            rest = local // ext[:, 2]
-            by, bx = b_lo[owner, 1] + rest % ext[:, 1], b_lo[owner, 0] + rest // ext[:, 1]
-            block_id = (bx * blocks[1] + by) * blocks[2] + bz
-            order = torch.argsort(block_id, stable=True)
-            sorted_gid = owner[order]
-            block_count = torch.bincount(block_id, minlength=n_blocks)
-            block_start = torch.cumsum(block_count, 0) - block_count
-            busy = torch.nonzero(block_count, as_tuple=True)[0]
-            busy = busy[torch.argsort(block_count[busy], descending=True, stable=True)]
-            busy_count = block_count[busy].tolist()
+            cz = origin[2] + (torch.arange(nz, device=device, dtype=dtype) + 0.5) * size[2]
             offset = torch.arange(t, device=device, dtype=dtype) + 0.5
-        done = 0
+        record = torch.is_grad_enabled() and (params.requires_grad or weighted.requires_grad)
+        done, per_slab, pieces = 0, t * nz, []
         while done < len(busy_count):
             k = busy_count[done]
-            chunk = busy[done:done + max(1, max_pairs_per_chunk // (vox * k))]
+            chunk = busy[done:done + max(1, max_pairs_per_chunk // (per_slab * k))]
             done += chunk.numel()
             with torch.no_grad():
                 slot = torch.arange(k, device=device)
-                slot_valid = slot[None] < block_count[chunk, None]
-                gid = sorted_gid[(block_start[chunk, None] + slot[None]).clamp_max(total - 1)]
-                cbx = torch.div(chunk, blocks[1] * blocks[2], rounding_mode="floor")
-                cby = torch.div(chunk, blocks[2], rounding_mode="floor") % blocks[1]
-                cbz = chunk % blocks[2]
-                centres = [origin[a] + ((c * t).to(dtype)[:, None] + offset) * size[a]
-                           for a, c in enumerate((cbx, cby, cbz))]
-            args = (gid, slot_valid, *centres, means, precision, half, opacities, ones_features)
-            values = _checkpoint(_render_blocks, *args, use_reentrant=False) if checkpoint else _render_blocks(*args)
-            out.permute(0, 2, 4, 1, 3, 5, 6)[cbx, cby, cbz] = values.reshape(-1, t, t, t, 1 + dim)
-    out = out.reshape(blocks[0] * t, blocks[1] * t, blocks[2] * t, 1 + dim)
-    out = out[: grid.shape[0], : grid.shape[1], : grid.shape[2]]
-    density = out[..., 0]
-    if out.requires_grad:
-        return density, out[..., 1:] / density.clamp_min(eps)[..., None]
-    density = density.clone()
-    return density, out[..., 1:].div_(density.clamp_min(eps)[..., None])  # in place: the largest tensor
+                slot_valid = slot[None] < slab_count[chunk, None]
+                gid = sorted_gid[(slab_start[chunk, None] + slot[None]).clamp_max(total - 1)]
+                cx = origin[0] + (torch.div(chunk, n_by, rounding_mode="floor").to(dtype) + 0.5) * size[0]
+                cy = origin[1] + ((chunk % n_by * t).to(dtype)[:, None] + offset) * size[1]
+            args = (gid, slot_valid, cx, cy, cz, params, weighted, eps)
+            slab_density, slab_feats = (_checkpoint(_render_slabs, *args, use_reentrant=False) if checkpoint
+                                        else _render_slabs(*args))
+            if record:
+                pieces.append((chunk, slab_density, slab_feats))
+            else:
+                density.index_copy_(0, chunk, slab_density)
+                feats.index_copy_(0, chunk, slab_feats)
+        if pieces:
+            # One copy per output: in backward, every in-place copy into a tensor that already carries a
+            # gradient clones that whole gradient, so copying chunk by chunk would cost O(chunks × grid).
+            rows, slab_density, slab_feats = (torch.cat(p) for p in zip(*pieces, strict=True))
+            density.index_copy_(0, rows, slab_density)
+            feats.index_copy_(0, rows, slab_feats)
+    return density.view(nx, n_by * t, nz)[:, :ny], feats.view(nx, n_by * t, nz, dim)[:, :ny]
 
 
 def voxelize_loop_reference(means: torch.Tensor, covariances: torch.Tensor, opacities: torch.Tensor,
