@@ -99,7 +99,8 @@ def voxelize(means: torch.Tensor, covariances: torch.Tensor, opacities: torch.Te
     ``[density, features]`` with one batched matrix product, so there is no scatter. Slabs are processed
     longest list first in chunks of at most ``max_pairs_per_chunk`` voxel–Gaussian evaluations (one slab
     is never split). Peak memory: the outputs ``b·V'·(D+1)`` (``V'`` = grid with Y rounded up to whole
-    slabs, ``b`` bytes per float; twice that with autograd), ``~60·I`` bytes for ``I`` slab–Gaussian
+    slabs, ``b`` bytes per float; three times that with autograd, which keeps the chunk results until one
+    copy), ``~60·I`` bytes for ``I`` slab–Gaussian
     intersections, and ``~4·b·E`` for the ``E`` evaluations of one chunk. With ``checkpoint`` (default:
     whenever autograd records) chunk intermediates are recomputed in backward instead of being stored.
 
