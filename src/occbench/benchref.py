@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import torch
 
-from occbench.data.synthetic.render import _entry, _local_rays, _primitive_table, cast, hits_to_images
+from occbench.data.synthetic.render import _entry, _local_rays, _primitive_table, camera_rays, cast, hits_to_images
 from occbench.data.synthetic.scene import Scene
 from occbench.geometry.grid import GridSpec
 from occbench.nn.deform_attn import DeformAttn3D
@@ -134,17 +134,7 @@ def render_cameras_loop_reference(scene: Scene, frame: int, K: torch.Tensor, wor
         The dict of :func:`~occbench.data.synthetic.render.render_cameras`: ``rgb`` ``[V, 3, H, W]``,
         ``depth`` ``[V, H, W]``, ``kind`` and ``prim`` ``[V, H, W]``.
     """
-    if K.dim() != 3 or K.shape[1:] != (3, 3) or world_from_cam.shape != (K.shape[0], 4, 4):
-        raise ValueError(f"expected K [V,3,3] and world_from_cam [V,4,4], got {tuple(K.shape)}, "
-                         f"{tuple(world_from_cam.shape)}")
-    views = K.shape[0]
-    v, u = torch.meshgrid(torch.arange(height) + 0.5, torch.arange(width) + 0.5, indexing="ij")
-    u, v = u.reshape(1, -1), v.reshape(1, -1)
-    # The same expression as render_cameras, so that both cast bit-identical rays.
-    m = world_from_cam[:, :3, :3] @ torch.linalg.inv(K)
-    dirs = torch.stack([m[:, i, 0, None] * u + m[:, i, 1, None] * v + m[:, i, 2, None] for i in range(3)])
-    dirs = dirs.reshape(3, -1)
-    origins = world_from_cam[:, :3, 3, None].expand(views, 3, height * width).permute(1, 0, 2).reshape(3, -1)
+    origins, dirs = camera_rays(K, world_from_cam, height, width)  # the optimised caster's rays, bit for bit
     table = _primitive_table(scene, frame)
     num_rays = origins.shape[1]
     t = torch.full((num_rays,), float("inf"))
@@ -158,4 +148,4 @@ def render_cameras_loop_reference(scene: Scene, frame: int, K: torch.Tensor, wor
         prim = torch.where(nearer, index, prim)
     rays = torch.nonzero(prim >= 0, as_tuple=True)[0]
     hits = cast(scene, frame, origins, dirs, prim[rays], rays, far)
-    return hits_to_images(scene, hits, dirs, views, height, width)
+    return hits_to_images(scene, hits, dirs, K.shape[0], height, width)

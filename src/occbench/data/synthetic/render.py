@@ -344,6 +344,28 @@ def shade(scene: Scene, hits: Hits, dirs: torch.Tensor) -> torch.Tensor:
     return (rgb.clamp(0, 1) * 255).round() / 255
 
 
+def camera_rays(K: torch.Tensor, world_from_cam: torch.Tensor, height: int,
+                width: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """World-frame rays through the pixel centres of ``V`` pinhole cameras.
+
+    Args:
+        K: ``[V, 3, 3]`` (pixel centres at +0.5); world_from_cam: ``[V, 4, 4]``.
+
+    Returns:
+        ``origins`` and ``dirs`` ``[3, V·H·W]`` (views, then rows, then columns); each direction has camera z = 1.
+    """
+    if K.dim() != 3 or K.shape[1:] != (3, 3) or world_from_cam.shape != (K.shape[0], 4, 4):
+        raise ValueError(f"expected K [V,3,3] and world_from_cam [V,4,4], got {tuple(K.shape)}, "
+                         f"{tuple(world_from_cam.shape)}")
+    views = K.shape[0]
+    v, u = torch.meshgrid(torch.arange(height) + 0.5, torch.arange(width) + 0.5, indexing="ij")
+    u, v = u.reshape(1, -1), v.reshape(1, -1)
+    m = world_from_cam[:, :3, :3] @ torch.linalg.inv(K)  # pixel (u, v, 1) -> world direction with camera z = 1
+    dirs = torch.stack([m[:, i, 0, None] * u + m[:, i, 1, None] * v + m[:, i, 2, None] for i in range(3)])
+    origins = world_from_cam[:, :3, 3, None].expand(views, 3, height * width).permute(1, 0, 2).reshape(3, -1)
+    return origins, dirs.reshape(3, -1)
+
+
 def render_cameras(scene: Scene, frame: int, K: torch.Tensor, world_from_cam: torch.Tensor, height: int, width: int,
                    far: float) -> dict[str, torch.Tensor]:
     """Render ``V`` pinhole cameras at ``frame``.
@@ -356,17 +378,7 @@ def render_cameras(scene: Scene, frame: int, K: torch.Tensor, world_from_cam: to
         ``rgb`` ``[V, 3, H, W]`` (quantised to 1/255), ``depth`` ``[V, H, W]`` camera z (0 = sky),
         ``kind`` ``[V, H, W]`` int64 (−1 = sky), ``prim`` ``[V, H, W]`` int64 (−1 = ground or sky).
     """
-    if K.dim() != 3 or K.shape[1:] != (3, 3) or world_from_cam.shape != (K.shape[0], 4, 4):
-        raise ValueError(f"expected K [V,3,3] and world_from_cam [V,4,4], got {tuple(K.shape)}, "
-                         f"{tuple(world_from_cam.shape)}")
-    views = K.shape[0]
-    v, u = torch.meshgrid(torch.arange(height) + 0.5, torch.arange(width) + 0.5, indexing="ij")
-    u, v = u.reshape(1, -1), v.reshape(1, -1)
-    m = world_from_cam[:, :3, :3] @ torch.linalg.inv(K)  # pixel (u, v, 1) -> world direction with camera z = 1
-    dirs = torch.stack([m[:, i, 0, None] * u + m[:, i, 1, None] * v + m[:, i, 2, None] for i in range(3)])
-    dirs = dirs.reshape(3, -1)
-    origins = world_from_cam[:, :3, 3, None].expand(views, 3, height * width).permute(1, 0, 2).reshape(3, -1)
-
+    origins, dirs = camera_rays(K, world_from_cam, height, width)
     corners = box_corners(scene.centers_at(frame), scene.half, scene.yaw)
     cam_from_world = torch.linalg.inv(world_from_cam)
     rects = pinhole_rects(corners, K, cam_from_world, height, width, far).reshape(-1, 4)
@@ -375,7 +387,7 @@ def render_cameras(scene: Scene, frame: int, K: torch.Tensor, world_from_cam: to
     pair_prim = item % n
     pair_ray = (item // n) * (height * width) + pixel
     hits = cast(scene, frame, origins, dirs, pair_prim, pair_ray, far)
-    return hits_to_images(scene, hits, dirs, views, height, width)
+    return hits_to_images(scene, hits, dirs, K.shape[0], height, width)
 
 
 def spinning_rects(corners: torch.Tensor, world_from_sensor: torch.Tensor, elevations: torch.Tensor,
