@@ -17,7 +17,7 @@ from occbench.data.info import DatasetInfo
 from occbench.data.sampling import make_loader
 from occbench.geometry.grid import GridSpec
 from occbench.metrics import SSCMetrics
-from occbench.stages.common import build_optimizer, total_loss
+from occbench.stages.common import EvaluatedStage, build_optimizer, total_loss
 
 GRID = GridSpec((0.0, 0.0, 0.0), 1.0, (4, 4, 2))
 
@@ -60,7 +60,7 @@ class TinyDataModule(L.LightningDataModule):
         return self._loader("test")
 
 
-class TinyStage(L.LightningModule):
+class TinyStage(EvaluatedStage):
     def __init__(self, info: DatasetInfo, optim: dict, init_from: str | None = None,
                  nan_batches: tuple[int, ...] = ()) -> None:
         super().__init__()
@@ -84,25 +84,13 @@ class TinyStage(L.LightningModule):
             self.log("train/loss", loss)
         return loss
 
-    def _eval_step(self, batch: dict, split: str) -> None:
+    def _eval_step(self, batch: dict, batch_idx: int, split: str) -> None:
         self.metrics[split].update(self(batch["img"]).argmax(1), batch["voxel_label"])
 
     def _eval_epoch_end(self, split: str) -> None:
         values = self.metrics[split].compute()
         self.log_dict({f"{split}/iou": values["iou"], f"{split}/miou": values["miou"]})
         self.metrics[split].reset()
-
-    def validation_step(self, batch: dict, batch_idx: int) -> None:
-        self._eval_step(batch, "val")
-
-    def on_validation_epoch_end(self) -> None:
-        self._eval_epoch_end("val")
-
-    def test_step(self, batch: dict, batch_idx: int) -> None:
-        self._eval_step(batch, "test")
-
-    def on_test_epoch_end(self) -> None:
-        self._eval_epoch_end("test")
 
     def configure_optimizers(self):
         return build_optimizer(self.parameters(), self.hparams.optim, self.trainer.num_training_batches)

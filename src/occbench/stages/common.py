@@ -1,4 +1,5 @@
-"""Pieces every stage shares: the optimiser and schedule from plain config values, and the loss sum."""
+"""Pieces every stage shares: the optimiser and schedule from plain config values, the loss sum, and the
+validation/test hooks."""
 
 from __future__ import annotations
 
@@ -36,6 +37,30 @@ def build_optimizer(params: Iterable[torch.nn.Parameter], optim: Mapping, steps_
 
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
     return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+
+
+class EvaluatedStage(L.LightningModule):
+    """A stage that evaluates its validation and test splits alike: Lightning's four evaluation hooks call
+    ``_eval_step(batch, batch_idx, split)`` and ``_eval_epoch_end(split)`` with ``split`` ``"val"`` or
+    ``"test"``."""
+
+    def _eval_step(self, batch: Mapping, batch_idx: int, split: str) -> None:
+        raise NotImplementedError
+
+    def _eval_epoch_end(self, split: str) -> None:
+        raise NotImplementedError
+
+    def validation_step(self, batch: Mapping, batch_idx: int) -> None:
+        self._eval_step(batch, batch_idx, "val")
+
+    def on_validation_epoch_end(self) -> None:
+        self._eval_epoch_end("val")
+
+    def test_step(self, batch: Mapping, batch_idx: int) -> None:
+        self._eval_step(batch, batch_idx, "test")
+
+    def on_test_epoch_end(self) -> None:
+        self._eval_epoch_end("test")
 
 
 class NonFiniteLossError(OccbenchError):

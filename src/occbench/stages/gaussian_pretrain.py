@@ -21,7 +21,6 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import lightning as L
 import torch
 import torch.nn.functional as F
 
@@ -34,7 +33,7 @@ from occbench.losses.photometric import edge_aware_smoothness, reprojection_loss
 from occbench.metrics import Occ3DMetrics
 from occbench.models.feature_adapters import StageAdapters
 from occbench.models.gaussian_transformer import GaussianOccupancyNet, Gaussians
-from occbench.stages.common import build_optimizer, total_loss
+from occbench.stages.common import EvaluatedStage, build_optimizer, total_loss
 from occbench.stages.occ_eval import occ3d_scalars, occupancy_labels, voxelize_gaussians, zero_shot_probabilities
 
 FEATURE_SUPS = ("teacher", "resnet", "none")
@@ -76,7 +75,7 @@ def downsample_depth(depth: torch.Tensor, stride: int) -> torch.Tensor:
     return torch.where(torch.isinf(pooled), torch.zeros_like(pooled), pooled)
 
 
-class GaussianPretrainStage(L.LightningModule):
+class GaussianPretrainStage(EvaluatedStage):
     """LightningModule of the Gaussian pre-training stage.
 
     Args:
@@ -379,18 +378,6 @@ class GaussianPretrainStage(L.LightningModule):
         values = self.metrics[split].compute()
         self.log_dict(occ3d_scalars(values, split, self.info.class_names, self.info.free_index, self.zero_shot))
         self.metrics[split].reset()
-
-    def validation_step(self, batch: dict, batch_idx: int) -> None:
-        self._eval_step(batch, batch_idx, "val")
-
-    def on_validation_epoch_end(self) -> None:
-        self._eval_epoch_end("val")
-
-    def test_step(self, batch: dict, batch_idx: int) -> None:
-        self._eval_step(batch, batch_idx, "test")
-
-    def on_test_epoch_end(self) -> None:
-        self._eval_epoch_end("test")
 
     def _tensorboard(self):
         from lightning.pytorch.loggers import TensorBoardLogger

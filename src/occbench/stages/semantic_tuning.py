@@ -12,7 +12,6 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
-import lightning as L
 import torch
 import torch.nn.functional as F
 
@@ -22,7 +21,7 @@ from occbench.losses.ssc import class_weights
 from occbench.metrics import Occ3DMetrics
 from occbench.models.gaussian_transformer import Gaussians
 from occbench.models.semantic_head import SemanticHead
-from occbench.stages.common import build_optimizer, total_loss
+from occbench.stages.common import EvaluatedStage, build_optimizer, total_loss
 from occbench.stages.gaussian_pretrain import GaussianPretrainStage
 from occbench.stages.occ_eval import occ3d_scalars, occupancy_labels, voxelize_gaussians
 
@@ -62,7 +61,7 @@ def _architecture(hparams: Mapping) -> dict:
     return hp
 
 
-class SemanticTuningStage(L.LightningModule):
+class SemanticTuningStage(EvaluatedStage):
     """LightningModule of the semantic tuning stage.
 
     Args:
@@ -153,25 +152,13 @@ class SemanticTuningStage(L.LightningModule):
         density, features = self.voxelize(batch)
         return occupancy_labels(density, self.threshold, self.info.free_index, self._logits(features))
 
-    def _eval_step(self, batch: dict, split: str) -> None:
+    def _eval_step(self, batch: dict, batch_idx: int, split: str) -> None:
         self.metrics[split].update(self.predict_labels(batch), batch["voxel_label"], batch["camera_mask"].bool())
 
     def _eval_epoch_end(self, split: str) -> None:
         values = self.metrics[split].compute()
         self.log_dict(occ3d_scalars(values, split, self.info.class_names, self.info.free_index, semantic=True))
         self.metrics[split].reset()
-
-    def validation_step(self, batch: dict, batch_idx: int) -> None:
-        self._eval_step(batch, "val")
-
-    def on_validation_epoch_end(self) -> None:
-        self._eval_epoch_end("val")
-
-    def test_step(self, batch: dict, batch_idx: int) -> None:
-        self._eval_step(batch, "test")
-
-    def on_test_epoch_end(self) -> None:
-        self._eval_epoch_end("test")
 
     def configure_optimizers(self):
         return build_optimizer(self.parameters(), self.hparams.optim, self.trainer.num_training_batches)

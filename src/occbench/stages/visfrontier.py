@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-import lightning as L
 import torch
 
 from occbench.data.info import DatasetInfo
@@ -12,13 +11,13 @@ from occbench.geometry.visibility import VISIBLE
 from occbench.losses.depth import depth_distribution_loss
 from occbench.losses.ssc import class_weights, geo_scal_loss, sem_scal_loss, ssc_ce_loss
 from occbench.models.visfrontier import VisFrontierNet
-from occbench.stages.common import build_optimizer, total_loss
+from occbench.stages.common import EvaluatedStage, build_optimizer, total_loss
 from occbench.stages.ssc_eval import SSCEvaluator, log_ssc_images
 
 DEFAULT_OPTIM = {"lr": 1e-4, "weight_decay": 1e-4, "warmup_iters": 0, "milestones": [20, 25], "gamma": 0.1}
 
 
-class VisFrontierStage(L.LightningModule):
+class VisFrontierStage(EvaluatedStage):
     """Train and evaluate :class:`~occbench.models.visfrontier.VisFrontierNet` on SSC labels.
 
     Losses: class-weighted CE (``1/ln(f+0.001)``), MonoScene's ``sem_scal`` and ``geo_scal``, and the depth
@@ -135,32 +134,22 @@ class VisFrontierStage(L.LightningModule):
         """Class ids ``[B, X, Y, Z]`` on the label grid (what ``occbench.export`` writes)."""
         return self(batch)["logits"].argmax(1)
 
-    def _evaluate(self, batch: Mapping, batch_idx: int, evaluator: SSCEvaluator, tag: str) -> None:
+    def _eval_step(self, batch: Mapping, batch_idx: int, split: str) -> None:
+        evaluator = self.val_eval if split == "val" else self.test_eval
         out = self(batch)
         pred = out["logits"].argmax(1)
         target = batch["voxel_label"]
         evaluator.update(pred, target, out["visibility"], out["expected_depth"], batch["depth"][:, 0],
                          batch.get("visibility"))
         if batch_idx == 0 and self.hparams.log_images and self.logger is not None:
-            log_ssc_images(self.logger, tag, self.global_step, batch["img"][0, 0], batch["depth"][0, 0],
+            log_ssc_images(self.logger, split, self.global_step, batch["img"][0, 0], batch["depth"][0, 0],
                            out["expected_depth"][0], pred[0], target[0], out["visibility"][0],
                            self.info.class_names, self.hparams.depth_max, self.info.empty_index)
 
-    def _log_evaluation(self, evaluator: SSCEvaluator, tag: str) -> None:
-        self.log_dict({f"{tag}/{k}": v for k, v in evaluator.compute().items()}, prog_bar=False)
+    def _eval_epoch_end(self, split: str) -> None:
+        evaluator = self.val_eval if split == "val" else self.test_eval
+        self.log_dict({f"{split}/{k}": v for k, v in evaluator.compute().items()}, prog_bar=False)
         evaluator.reset()
-
-    def validation_step(self, batch: Mapping, batch_idx: int) -> None:
-        self._evaluate(batch, batch_idx, self.val_eval, "val")
-
-    def on_validation_epoch_end(self) -> None:
-        self._log_evaluation(self.val_eval, "val")
-
-    def test_step(self, batch: Mapping, batch_idx: int) -> None:
-        self._evaluate(batch, batch_idx, self.test_eval, "test")
-
-    def on_test_epoch_end(self) -> None:
-        self._log_evaluation(self.test_eval, "test")
 
     # ------------------------------------------------------------------------------------ optimiser
     def configure_optimizers(self) -> dict:
