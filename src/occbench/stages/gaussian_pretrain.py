@@ -43,15 +43,24 @@ DEFAULT_LOSS_WEIGHTS = {"feature": 5.0, "depth": 1.0, "warp": 1.0, "smooth": 1e-
 BACKBONE_PREFIX = "model.backbone."
 
 
+def read_checkpoint(path: Path, key: str, expected: str) -> tuple[Mapping | None, Mapping | None]:
+    """``state_dict`` and ``hyper_parameters`` of the Lightning checkpoint that config ``key`` names (``None``
+    where absent); a missing file raises ``FileNotFoundError`` naming ``key`` and the ``expected`` kind."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{key}={path}: no such file ({expected} is expected)")
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    if not isinstance(ckpt, Mapping):
+        return None, None
+    state, hparams = ckpt.get("state_dict"), ckpt.get("hyper_parameters")
+    return (state if isinstance(state, Mapping) else None), (hparams if isinstance(hparams, Mapping) else None)
+
+
 def check_distilled_checkpoint(path: str | Path) -> None:
     """Raise a clear error unless ``path`` is a checkpoint holding this stage's ResNet backbone weights."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"model.distilled_ckpt={path}: no such file (a gaussian_pretrain checkpoint "
-                                "trained with feature_input=resnet is expected)")
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    state = ckpt.get("state_dict") if isinstance(ckpt, Mapping) else None
-    if not isinstance(state, Mapping) or not any(k.startswith(BACKBONE_PREFIX) for k in state):
+    state, _ = read_checkpoint(path, "model.distilled_ckpt",
+                               "a gaussian_pretrain checkpoint trained with feature_input=resnet")
+    if state is None or not any(k.startswith(BACKBONE_PREFIX) for k in state):
         raise ValueError(f"model.distilled_ckpt={path} holds no backbone weights (no '{BACKBONE_PREFIX}*' keys "
                          "in its state_dict); use the checkpoint of a gaussian_pretrain run with "
                          "feature_input=resnet")

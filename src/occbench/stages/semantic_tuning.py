@@ -22,7 +22,7 @@ from occbench.metrics import Occ3DMetrics
 from occbench.models.gaussian_transformer import Gaussians
 from occbench.models.semantic_head import SemanticHead
 from occbench.stages.common import EvaluatedStage, build_optimizer, total_loss
-from occbench.stages.gaussian_pretrain import GaussianPretrainStage
+from occbench.stages.gaussian_pretrain import GaussianPretrainStage, read_checkpoint
 from occbench.stages.occ_eval import occ3d_scalars, occupancy_labels, voxelize_gaussians
 
 # Pre-training options that only matter for loading external weights: the checkpoint's state dict
@@ -38,13 +38,8 @@ def load_pretrain_hparams(path: str | Path) -> tuple[dict, dict]:
         ValueError: the file is not a :class:`GaussianPretrainStage` checkpoint.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"model.pretrained_ckpt={path}: no such file (a gaussian_pretrain checkpoint "
-                                "is expected)")
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    state = ckpt.get("state_dict") if isinstance(ckpt, Mapping) else None
-    hparams = ckpt.get("hyper_parameters") if isinstance(ckpt, Mapping) else None
-    if not isinstance(state, Mapping) or not isinstance(hparams, Mapping) \
+    state, hparams = read_checkpoint(path, "model.pretrained_ckpt", "a gaussian_pretrain checkpoint")
+    if state is None or hparams is None \
             or "model.decoder.query_embed.weight" not in state or "gaussian_depth" not in hparams:
         raise ValueError(f"model.pretrained_ckpt={path} is not a gaussian_pretrain checkpoint (expected "
                          "'model.decoder.*' weights and the stage's hyper-parameters)")
