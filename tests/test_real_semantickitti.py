@@ -184,33 +184,28 @@ def test_export_roundtrip(root: Path, tmp_path: Path) -> None:
         write_label_file(tmp_path / "x.label", np.full((256, 256, 32), 255))
 
 
-def brute_force_sscnet(labels: np.ndarray, f: int) -> np.ndarray:
-    """SSCNet's _downsample_label transcribed as loops (datasets_metrics.md §1.9)."""
+def brute_force(labels: np.ndarray, f: int, rule) -> np.ndarray:
+    """``rule`` applied to every ``f³`` block (raveled) of ``labels``, as plain loops."""
     X, Y, Z = (s // f for s in labels.shape)
     out = np.zeros((X, Y, Z), dtype=np.uint8)
     for x in range(X):
         for y in range(Y):
             for z in range(Z):
-                block = labels[x * f:(x + 1) * f, y * f:(y + 1) * f, z * f:(z + 1) * f].ravel()
-                empty, unknown = int((block == 0).sum()), int((block == 255).sum())
-                if empty + unknown > 0.95 * f**3:
-                    out[x, y, z] = 0 if empty > unknown else 255
-                else:
-                    semantic = block[(block > 0) & (block < 255)]
-                    out[x, y, z] = np.bincount(semantic).argmax()
+                out[x, y, z] = rule(labels[x * f:(x + 1) * f, y * f:(y + 1) * f, z * f:(z + 1) * f].ravel())
     return out
 
 
-def brute_force_majority(labels: np.ndarray, f: int) -> np.ndarray:
-    X, Y, Z = (s // f for s in labels.shape)
-    out = np.zeros((X, Y, Z), dtype=np.uint8)
-    for x in range(X):
-        for y in range(Y):
-            for z in range(Z):
-                block = labels[x * f:(x + 1) * f, y * f:(y + 1) * f, z * f:(z + 1) * f].ravel()
-                semantic = block[(block > 0) & (block < 255)]
-                out[x, y, z] = np.bincount(semantic).argmax() if semantic.size else (0 if (block == 0).any() else 255)
-    return out
+def sscnet_rule(block: np.ndarray) -> int:
+    """SSCNet's _downsample_label for one block (datasets_metrics.md §1.9)."""
+    empty, unknown = int((block == 0).sum()), int((block == 255).sum())
+    if empty + unknown > 0.95 * block.size:
+        return 0 if empty > unknown else 255
+    return np.bincount(block[(block > 0) & (block < 255)]).argmax()
+
+
+def majority_rule(block: np.ndarray) -> int:
+    semantic = block[(block > 0) & (block < 255)]
+    return np.bincount(semantic).argmax() if semantic.size else (0 if (block == 0).any() else 255)
 
 
 def test_downsampling_matches_loops() -> None:
@@ -219,8 +214,8 @@ def test_downsampling_matches_loops() -> None:
     labels[:2, :2, :2] = 0
     labels[2:4, :2, :2] = 255
     for f in (2, 4):
-        np.testing.assert_array_equal(downsample_labels(labels, f, "sscnet"), brute_force_sscnet(labels, f))
-        np.testing.assert_array_equal(downsample_labels(labels, f, "majority"), brute_force_majority(labels, f))
+        np.testing.assert_array_equal(downsample_labels(labels, f, "sscnet"), brute_force(labels, f, sscnet_rule))
+        np.testing.assert_array_equal(downsample_labels(labels, f, "majority"), brute_force(labels, f, majority_rule))
 
 
 def test_prepare_lists_problems_and_caches(root: Path, tmp_path: Path) -> None:
@@ -239,7 +234,7 @@ def test_prepare_lists_problems_and_caches(root: Path, tmp_path: Path) -> None:
     down = np.load(cache / "labels" / "00" / "000005_1_2.npy")
     full = load_voxel_labels(root / "sequences" / "00" / "voxels" / "000005.label",
                              root / "sequences" / "00" / "voxels" / "000005.invalid")
-    np.testing.assert_array_equal(down, brute_force_sscnet(full, 2))
+    np.testing.assert_array_equal(down, brute_force(full, 2, sscnet_rule))
     assert (cache / "semantickitti_index_train.json").is_file()
     dm = SemanticKITTIDataModule(str(root), splits=SPLITS, depth_root=None, cache_dir=str(cache), label_scale=2)
     sample = dm.dataset("train")[1]
