@@ -340,8 +340,9 @@ def test_voxelize_matches_dense_computation():
         for a, b in zip(got, ref, strict=True):
             torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-10)
     assert (ref[0] == 0).any() and (ref[0] > 0).sum() > 50
-    for a, b in zip(voxelize_loop_reference(*gaussians, grid), ref, strict=True):
-        torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-10)
+    for whole_grid in (False, True):
+        for a, b in zip(voxelize_loop_reference(*gaussians, grid, whole_grid=whole_grid), ref, strict=True):
+            torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-10)
 
 
 def test_voxelize_thin_rotated_gaussians_in_float32_match_dense_float64():
@@ -374,12 +375,16 @@ def test_voxelize_gradients_match_dense(checkpoint):
     grid = GridSpec((-1.0, -1.0, 0.0), 0.3, (7, 6, 5))
     base = random_gaussians(1, 12, grid, dim=3)
     grads = []
-    for fn in (lambda *a: voxelize(*a, grid, max_pairs_per_chunk=200, checkpoint=checkpoint),
-               lambda *a: dense_voxelize(*a, grid)):
+    for fn in (lambda *a: dense_voxelize(*a, grid),
+               lambda *a: voxelize(*a, grid, max_pairs_per_chunk=200, checkpoint=checkpoint),
+               lambda *a: voxelize_loop_reference(*a, grid),
+               lambda *a: voxelize_loop_reference(*a, grid, whole_grid=True)):
         params = [t.clone().requires_grad_() for t in base]
         density, feats = fn(*params)
         (density.square().sum() + (feats * torch.linspace(-1, 1, 3, dtype=F64)).sum()).backward()
         grads.append([p.grad for p in params])
-    for a, b in zip(*grads, strict=True):
-        assert torch.isfinite(a).all() and a.abs().sum() > 0
-        torch.testing.assert_close(a, b, atol=1e-9, rtol=1e-7)
+    expected, *others = grads
+    for got in others:
+        for a, b in zip(got, expected, strict=True):
+            assert torch.isfinite(a).all() and a.abs().sum() > 0
+            torch.testing.assert_close(a, b, atol=1e-9, rtol=1e-7)

@@ -4,7 +4,9 @@ One table of what a researcher needs to pick a framework: for every stage's mode
 Hydra configs) its parameters, inference and training-step time per sample and peak memory at
 ``scale=smoke`` and ``scale=paper`` (batch 1); and the throughput of the hot paths — Gaussian renderer,
 voxelizer, Lift-Splat, 3-D deformable attention, the synthetic generator's ray caster — each beside its
-naive reference on the same input in the same run, as a ratio; plus the synthetic loader's throughput.
+naive reference on the same input in the same run, as a ratio (the voxelizer beside two: GaussTR's
+per-Gaussian loop over the whole grid, and the same loop clipped to each Gaussian's box); plus the synthetic
+loader's throughput.
 
 Method:
 
@@ -491,7 +493,9 @@ def bench_renderer(scale: str, repeats: int) -> dict:
             "reference_peak_mb": ref["peak_mb"], "memory": full["memory"], "note": ref.get("note", "")}
 
 
-def bench_voxelizer(scale: str, repeats: int) -> dict:
+def bench_voxelizer(scale: str, repeats: int) -> list[dict]:
+    """The voxelizer against two per-Gaussian loops: GaussTR's (every voxel of the grid per Gaussian) and
+    one clipped to each Gaussian's box (a far faster baseline)."""
     from occbench.gaussians import covariance, voxelize, voxelize_loop_reference
     from occbench.geometry.grid import GridSpec
 
@@ -504,19 +508,32 @@ def bench_voxelizer(scale: str, repeats: int) -> dict:
     upper = [o + s * v for o, s, v in zip(grid.origin, grid.shape, grid.voxel_size, strict=True)]
     means, quats, scales, opac, feats = _random_gaussians(n, grid.origin, upper, gen, dim, dev)
     covs = covariance(scales, quats)
+    references = {}
+
+    def reference(whole_grid: bool) -> None:
+        references[whole_grid] = voxelize_loop_reference(means, covs, opac, feats, grid, whole_grid=whole_grid)
+
     with torch.no_grad():
         opt = timed(lambda: voxelize(means, covs, opac, feats, grid), repeats)
-        ref = timed_reference(lambda: voxelize_loop_reference(means, covs, opac, feats, grid), repeats)
-        a, b = voxelize(means, covs, opac, feats, grid), voxelize_loop_reference(means, covs, opac, feats, grid)
-        diff = max(float((x - y).abs().max()) for x, y in zip(a, b, strict=True))
+        ours = voxelize(means, covs, opac, feats, grid)
+        refs = {whole_grid: timed_reference(lambda whole_grid=whole_grid: reference(whole_grid), repeats)
+                for whole_grid in (True, False)}
     feats.requires_grad_(True)
     train = timed(lambda: sum(t.sum() for t in voxelize(means, covs, opac, feats, grid)).backward(), repeats)
-    return {"name": "voxelizer", "scale": scale, "input": f"{n} Gaussians -> {'x'.join(map(str, grid.shape))}, D={dim}",
-            "optimised": "voxelize (blocked, no scatter)", "reference": "voxelize_loop_reference (per Gaussian)",
-            "ratio_input": "same", "optimised_s": opt["median_s"], "reference_s": ref["median_s"],
-            "ratio": _ratio(opt, ref), "max_abs_diff": diff, "full_forward_peak_mb": opt["peak_mb"],
-            "full_train_s": train["median_s"], "full_train_peak_mb": train["peak_mb"],
-            "reference_peak_mb": ref["peak_mb"], "memory": opt["memory"], "note": ref.get("note", "")}
+    rows = []
+    for whole_grid, name, label in ((True, "voxelizer", "GaussTR's: per Gaussian, every voxel of the grid"),
+                                    (False, "voxelizer_box_loop", "per Gaussian, clipped to its box")):
+        ref = refs[whole_grid]
+        diff = max(float((a - b).abs().max()) for a, b in zip(ours, references[whole_grid], strict=True))
+        rows.append({"name": name, "scale": scale,
+                     "input": f"{n} Gaussians -> {'x'.join(map(str, grid.shape))}, D={dim}",
+                     "optimised": "voxelize (blocked, no scatter)",
+                     "reference": f"voxelize_loop_reference(whole_grid={whole_grid}) ({label})",
+                     "ratio_input": "same", "optimised_s": opt["median_s"], "reference_s": ref["median_s"],
+                     "ratio": _ratio(opt, ref), "max_abs_diff": diff, "full_forward_peak_mb": opt["peak_mb"],
+                     "full_train_s": train["median_s"], "full_train_peak_mb": train["peak_mb"],
+                     "reference_peak_mb": ref["peak_mb"], "memory": opt["memory"], "note": ref.get("note", "")})
+    return rows
 
 
 def _mono_geometry(scale: str):
@@ -765,8 +782,7 @@ def run(names: list[str], scales: list[str], repeats: int, max_rss_gb: float, ma
         model_timeout_s: float, log: Callable[[str], None]) -> dict:
     results: dict[str, Any] = {"date": datetime.datetime.now().isoformat(timespec="seconds"), "machine": machine(),
                                "repeats": repeats, "scales": scales, "models": [], "kernels": [], "data": []}
-    kernel_fns = {"renderer": bench_renderer, "voxelizer": bench_voxelizer, "lift_splat": bench_lift_splat,
-                  "deform_attn3d": bench_deform_attn3d}
+    kernel_fns = {"renderer": bench_renderer, "lift_splat": bench_lift_splat, "deform_attn3d": bench_deform_attn3d}
     with tempfile.TemporaryDirectory() as cache:
         for scale in scales:
             for name in names:
@@ -776,6 +792,8 @@ def run(names: list[str], scales: list[str], repeats: int, max_rss_gb: float, ma
                                                        model_timeout_s))
                 elif name in kernel_fns:
                     results["kernels"].append(kernel_fns[name](scale, repeats))
+                elif name == "voxelizer":
+                    results["kernels"].extend(bench_voxelizer(scale, repeats))
                 elif name == "synthetic":
                     results["kernels"].extend(bench_raycaster(scale, repeats))
                     results["data"].extend(bench_data(scale, repeats, Path(cache), loader="loader" in names,

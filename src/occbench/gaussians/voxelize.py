@@ -192,12 +192,14 @@ def voxelize(means: torch.Tensor, covariances: torch.Tensor, opacities: torch.Te
 
 
 def voxelize_loop_reference(means: torch.Tensor, covariances: torch.Tensor, opacities: torch.Tensor,
-                            features: torch.Tensor, grid: GridSpec,
-                            eps: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
-    """GaussTR's approach, the naive baseline for :func:`voxelize` (same rule, outputs and shapes).
+                            features: torch.Tensor, grid: GridSpec, eps: float = 1e-6,
+                            whole_grid: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """A Python loop over Gaussians, the naive baseline for :func:`voxelize` (same rule, outputs and shapes).
 
-    A Python loop over Gaussians: each computes its ±3σ box, skips it if it misses the volume, clips it
-    to the grid, inverts its covariance and adds its weights to the box's slice of the volume.
+    ``whole_grid=True`` is the structure of GaussTR's PyTorch voxelizer (``splat_into_3d``): every Gaussian
+    is evaluated at every voxel of the grid and masked to its ±3σ box. ``whole_grid=False`` first clips each
+    Gaussian to its box (skipping it if the box misses the volume), which is the per-Gaussian work of
+    GaussTR's taichi kernel written as a Python loop: a much faster baseline.
     """
     _check_inputs(means, covariances, opacities, features)
     centres = grid.centers(device=means.device, dtype=means.dtype)
@@ -208,12 +210,13 @@ def voxelize_loop_reference(means: torch.Tensor, covariances: torch.Tensor, opac
     accum = torch.zeros(*grid.shape, features.shape[1], device=means.device, dtype=means.dtype)
     for g in range(means.shape[0]):
         half = 3 * torch.diagonal(covariances[g]).sqrt()
-        lo = torch.ceil((means[g] - half - origin) / size - 0.5).long().clamp_min(0)
-        hi = torch.minimum(torch.floor((means[g] + half - origin) / size - 0.5).long(), last)
-        if bool((hi < lo).any()):
-            continue
-        (x0, y0, z0), (x1, y1, z1) = lo.tolist(), hi.tolist()
-        box = (slice(x0, x1 + 1), slice(y0, y1 + 1), slice(z0, z1 + 1))
+        box = (slice(None),) * 3
+        if not whole_grid:
+            lo = torch.ceil((means[g] - half - origin) / size - 0.5).long().clamp_min(0)
+            hi = torch.minimum(torch.floor((means[g] + half - origin) / size - 0.5).long(), last)
+            if bool((hi < lo).any()):
+                continue
+            box = tuple(slice(a, b + 1) for a, b in zip(lo.tolist(), hi.tolist(), strict=True))
         d = centres[box] - means[g]
         maha = (d[..., None, :] @ torch.linalg.inv(covariances[g]) @ d[..., None])[..., 0, 0]  # as GaussTR
         w = opacities[g] * torch.exp(-0.5 * maha) * (d.abs() <= half).all(-1)
