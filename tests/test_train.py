@@ -104,6 +104,8 @@ def test_non_finite_batches_can_be_skipped_and_are_counted(tmp_path):
      "occbench: error: {empty}/sequences/00: missing sequence folder"),
     (["+exp=vishall3d", "trainer.on_nonfinite=ignore"],
      "occbench: error: trainer.on_nonfinite='ignore': expected 'stop' or 'skip'"),
+    (["+exp=vishall3d", "trainer.channels_last=1"],
+     "occbench: error: trainer.channels_last=1: expected true or false"),
     (["+exp=vishall3d", "model.no_such_knob=1"], "Could not override 'model.no_such_knob'"),
 ])
 def test_bad_input_fails_in_one_line_before_training(tmp_path, args, message):

@@ -1,5 +1,6 @@
 """VisHall3D models and stages: shapes, masking, checkpoints, a few training steps, metrics and images."""
 
+import copy
 from pathlib import Path
 
 import lightning as L
@@ -8,6 +9,7 @@ import pytest
 import torch
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
+from occbench.callbacks import to_channels_last
 from occbench.data.info import DatasetInfo
 from occbench.errors import CheckpointError
 from occbench.geometry.grid import GridSpec
@@ -262,3 +264,31 @@ def test_bev_map_matches_loop_and_image_logging(tmp_path: Path) -> None:
     tb.experiment.flush()
     assert list((tmp_path / "tb").rglob("events.out.tfevents.*"))
     assert not list((tmp_path / "csv").rglob("*"))
+
+
+def test_channels_last_changes_the_conv_layouts_but_no_loss_or_gradient() -> None:
+    info = make_info()
+    torch.manual_seed(0)
+    plain = VisFrontierStage(info, **{**TINY, "volume_net": "unet"})
+    converted = to_channels_last(copy.deepcopy(plain))
+    convs = [m for m in converted.modules() if isinstance(m, torch.nn.Conv2d | torch.nn.Conv3d)]
+    assert {type(m) for m in convs} == {torch.nn.Conv2d, torch.nn.Conv3d}
+    for m in convs:
+        layout = torch.channels_last if isinstance(m, torch.nn.Conv2d) else torch.channels_last_3d
+        assert m.weight.is_contiguous(memory_format=layout)
+    # 1×1 kernels are contiguous in both layouts; the others are not.
+    assert {type(m) for m in convs if not m.weight.is_contiguous()} == {torch.nn.Conv2d, torch.nn.Conv3d}
+    assert all(b.is_contiguous() for b in converted.buffers())
+    batch = make_batch(info)
+    results = []
+    for stage in (plain, converted):
+        torch.manual_seed(1)
+        loss = sum(stage.compute_losses(batch, stage(batch)).values())
+        loss.backward()
+        results.append((loss.detach(), [p.grad for p in stage.parameters()]))
+    (loss_a, grads_a), (loss_b, grads_b) = results
+    torch.testing.assert_close(loss_b, loss_a, rtol=1e-5, atol=1e-6)
+    for a, b in zip(grads_a, grads_b, strict=True):
+        assert (a is None) == (b is None)
+        if a is not None:  # float32 sums in another order (biases before a BatchNorm get ~1e-8 noise)
+            assert (b - a).abs().max() <= 1e-3 * a.abs().max() + 1e-6

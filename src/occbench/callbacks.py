@@ -1,8 +1,9 @@
-"""Lightning callbacks every run gets from ``occbench.train``."""
+"""Lightning callbacks that ``occbench.train`` adds itself: to every run (EpochSeed) or on request (ChannelsLast)."""
 
 from __future__ import annotations
 
 import lightning as L
+import torch
 
 
 class EpochSeed(L.Callback):
@@ -17,3 +18,31 @@ class EpochSeed(L.Callback):
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         L.seed_everything(self.seed * 1000 + trainer.current_epoch, workers=True, verbose=False)
+
+
+def to_channels_last(module: torch.nn.Module) -> torch.nn.Module:
+    """Store every 2-D convolution's weight channels-last (NHWC) and every 3-D one channels-last-3d (NDHWC).
+
+    A convolution takes its output layout from its weight, so the activations after it follow without the
+    batch being converted. Only convolution weights change, so buffers that code reshapes with ``view`` keep
+    their strides, and no value changes. Returns ``module``, converted in place.
+    """
+    layouts = {2: torch.channels_last, 3: torch.channels_last_3d}
+    with torch.no_grad():
+        for layer in module.modules():
+            if isinstance(layer, torch.nn.modules.conv._ConvNd) and len(layer.kernel_size) in layouts:
+                weight = layer.weight
+                weight.data = weight.data.contiguous(memory_format=layouts[len(layer.kernel_size)])
+    return module
+
+
+class ChannelsLast(L.Callback):
+    """``trainer.channels_last=true``: :func:`to_channels_last` on the model before fitting or evaluating.
+
+    Meant for GPUs with tensor cores under mixed precision, where cuDNN then needs no layout transposes
+    around each convolution; it runs before the optimizers exist and before the model moves to its device
+    (which keeps the layout).
+    """
+
+    def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
+        to_channels_last(pl_module)

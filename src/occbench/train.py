@@ -23,7 +23,7 @@ from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from occbench.callbacks import EpochSeed
+from occbench.callbacks import ChannelsLast, EpochSeed
 from occbench.errors import ConfigError, OccbenchError
 from occbench.utils import atomic_write_json, atomic_write_text, config_hash, resolved_container
 
@@ -39,6 +39,8 @@ def check_config(cfg: DictConfig) -> None:
         raise ConfigError(f"data.root={root!r}: dataset folder not found (set data.root=/path/to/dataset)")
     if cfg.trainer.get("on_nonfinite", "stop") not in ("stop", "skip"):
         raise ConfigError(f"trainer.on_nonfinite={cfg.trainer.on_nonfinite!r}: expected 'stop' or 'skip'")
+    if not isinstance(cfg.trainer.get("channels_last", False), bool):
+        raise ConfigError(f"trainer.channels_last={cfg.trainer.channels_last!r}: expected true or false")
     if cfg.monitor_mode not in ("min", "max"):
         raise ConfigError(f"monitor_mode={cfg.monitor_mode!r}: expected 'min' or 'max'")
 
@@ -102,6 +104,8 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     loggers = instantiate_group(cfg.get("logger"))
     trainer_cfg = OmegaConf.to_container(cfg.trainer, resolve=True)
     model.on_nonfinite = trainer_cfg.pop("on_nonfinite", "stop")  # read by stages.common.total_loss
+    if trainer_cfg.pop("channels_last", False):
+        callbacks.append(ChannelsLast())
     trainer: L.Trainer = instantiate(trainer_cfg, callbacks=callbacks, logger=loggers or False)
     for logger in loggers:
         logger.log_hyperparams(resolved_container(cfg))
