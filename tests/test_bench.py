@@ -155,6 +155,35 @@ def test_cli_kernels_write_valid_json(tmp_path, capsys):
         assert row["ratio"] > 0 and row["max_abs_diff"] < 1e-4 and row["scale"] == "smoke"
     assert data["efficiency"] == [] and data["machine"]["threads"] == 1
     assert "voxelizer" in capsys.readouterr().out
+    bench.main(["--only", "lift_splat", "--scale", "smoke", "--repeats", "1", "--json", str(out)])
+    merged = json.loads(out.read_text())
+    assert [k["name"] for k in merged["kernels"]] == ["voxelizer", "voxelizer_box_loop", "lift_splat"]
+    assert merged["kernels"][0] == data["kernels"][0] and len(merged["merged_runs"]) == 1
+    assert f"merged into {out}" in capsys.readouterr().out.replace("\n", "")
+
+
+def test_a_subset_run_replaces_its_own_rows_and_keeps_the_others():
+    model = {"name": "gausstr", "scale": "paper", "params_m": 13.5, "forward_s": 5.8, "forward_peak_mb": 650.0,
+             "memory": "rss"}
+    old = {"date": "d0", "command": "full", "machine": {"cpus": 2}, "models": [model],
+           "kernels": [{"name": "voxelizer", "scale": "smoke", "ratio": 1.0},
+                       {"name": "voxelizer", "scale": "paper", "ratio": 2.0}], "data": [], "efficiency": []}
+    new = {"date": "d1", "command": "subset", "machine": {"cpus": 2}, "models": [],
+           "kernels": [{"name": "voxelizer", "scale": "smoke", "ratio": 3.0, "date": "d1"}], "data": []}
+    merged = bench.merge_results(old, new)
+    assert merged["kernels"] == [{"date": "d0", "name": "voxelizer", "scale": "paper", "ratio": 2.0},
+                                 {"name": "voxelizer", "scale": "smoke", "ratio": 3.0, "date": "d1"}]
+    assert merged["models"] == [{"date": "d0", **model}] and merged["date"] == "d1"
+    assert [r["name"] for r in merged["efficiency"]] == ["gausstr"]
+    assert merged["merged_runs"] == [{"date": "d0", "command": "full", "machine": {"cpus": 2}}]
+
+
+def test_a_subset_run_refuses_an_unreadable_file_before_measuring(tmp_path):
+    out = tmp_path / "bench.json"
+    out.write_text("{not json")
+    with pytest.raises(SystemExit, match="bench.json: cannot merge into this file"):
+        bench.main(["--only", "voxelizer", "--scale", "smoke", "--json", str(out)])
+    assert out.read_text() == "{not json"
 
 
 @pytest.mark.slow

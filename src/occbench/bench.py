@@ -24,7 +24,9 @@ Method:
 
 The JSON (default ``results/bench.json``) holds every measurement, the machine, and ``efficiency`` rows
 (``params_m``, ``memory_mb`` = training-step peak, ``seconds`` = inference per frame) per stage model and
-scale, read by ``ablations/efficiency.yaml``. ``python -m occbench.bench`` without ``--only`` runs everything.
+scale, read by ``ablations/efficiency.yaml``. ``python -m occbench.bench`` without ``--only`` runs everything
+and rewrites the file; a run with ``--only`` or ``--scale`` merges into it: its rows replace those of the same
+name and scale, the others stay, each with the ``date`` of its run.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ from typing import Any
 
 import torch
 
-from occbench.utils import atomic_write_json
+from occbench.utils import atomic_write_json, read_json
 
 SCALES = ("smoke", "paper")
 # name -> (experiment config, stage description). semantic_tuning tunes a frozen warp_lidar network.
@@ -801,14 +803,35 @@ def run(names: list[str], scales: list[str], repeats: int, max_rss_gb: float, ma
                 elif name == "loader" and "synthetic" not in names:
                     results["data"].extend(bench_data(scale, repeats, Path(cache), loader=True, generator=False))
                 log(f"{name} @ {scale}: {time.perf_counter() - start:.1f} s")
+    for section in ROW_SECTIONS:
+        for row in results[section]:
+            row["date"] = results["date"]
     results["efficiency"] = efficiency_rows(results["models"])
     return results
+
+
+ROW_SECTIONS = ("models", "kernels", "data")
+
+
+def merge_results(old: dict, new: dict) -> dict:
+    """``new`` over ``old``: each row ``new`` measured again (same ``name`` and ``scale``) replaces its old
+    version, every other old row stays with the ``date`` of the run that measured it."""
+    merged = {**new, "merged_runs": [*old.get("merged_runs", []),
+                                     {k: old.get(k) for k in ("date", "command", "machine")}]}
+    for section in ROW_SECTIONS:
+        fresh = {(r["name"], r["scale"]) for r in new[section]}
+        kept = [{"date": old.get("date"), **r} for r in old.get(section, []) if (r["name"], r["scale"]) not in fresh]
+        merged[section] = kept + new[section]
+    merged["efficiency"] = efficiency_rows(merged["models"])
+    return merged
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m occbench.bench", description=__doc__.split("\n\n")[1],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--json", default="results/bench.json", help="output JSON (default results/bench.json)")
+    parser.add_argument("--json", default="results/bench.json",
+                        help="output JSON (default results/bench.json); a run with --only or --scale merges its "
+                             "rows into an existing file")
     parser.add_argument("--only", default="", help=f"comma-separated subset of {', '.join([*MODELS, *KERNELS])}")
     parser.add_argument("--scale", choices=SCALES, help="one scale (default: both)")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs per measurement (median; default 3)")
@@ -839,13 +862,23 @@ def main(argv: list[str] | None = None) -> dict | None:
     if unknown:
         raise SystemExit(f"unknown benchmark(s) {unknown}; choose from {', '.join([*MODELS, *KERNELS])}")
     scales = [args.scale] if args.scale else list(SCALES)
+    out = Path(args.json)
+    # A subset run adds to an earlier full run instead of discarding it; an unreadable file stops it first.
+    previous = None
+    if (args.only or args.scale) and out.is_file():
+        try:
+            previous = read_json(out)
+        except (OSError, ValueError) as error:
+            raise SystemExit(f"{out}: cannot merge into this file ({error}); pass another --json") from None
     results = run(names, scales, args.repeats, args.max_rss_gb, args.max_step_s, args.model_timeout_s,
                   lambda msg: console.log(msg))
     results["command"] = "python -m occbench.bench " + " ".join(argv if argv is not None else sys.argv[1:])
-    atomic_write_json(Path(args.json), results)
     for table in render_tables(results):
         console.print(table)
-    console.print(f"wrote {args.json}")
+    if previous is not None:
+        results = merge_results(previous, results)
+    atomic_write_json(out, results)
+    console.print(f"{'merged into' if previous is not None else 'wrote'} {out}")
     return results
 
 
