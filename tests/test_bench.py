@@ -178,6 +178,17 @@ def test_a_subset_run_replaces_its_own_rows_and_keeps_the_others():
     assert merged["merged_runs"] == [{"date": "d0", "command": "full", "machine": {"cpus": 2}}]
 
 
+def test_show_prints_an_earlier_run_as_markdown(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    out.write_text(json.dumps({"kernels": [
+        {"name": "voxelizer", "scale": "paper", "input": "a|b", "optimised_s": 0.5, "reference_s": 10.0,
+         "ratio": 20.0, "max_abs_diff": 1e-6, "full_forward_peak_mb": 3.0, "full_train_s": 1.5}]}))
+    bench.main(["--show", str(out), "--markdown"])
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("### Hot paths") and lines[2].count(" | ") == 8
+    assert lines[4] == ("| voxelizer | paper | a\\|b | 0.5 | 10 | 20.0x | 1.0e-06 | 3 | fwd+bwd 1.5 s, — MB |")
+
+
 def test_a_subset_run_refuses_an_unreadable_file_before_measuring(tmp_path):
     out = tmp_path / "bench.json"
     out.write_text("{not json")

@@ -26,7 +26,8 @@ The JSON (default ``results/bench.json``) holds every measurement, the machine, 
 (``params_m``, ``memory_mb`` = training-step peak, ``seconds`` = inference per frame) per stage model and
 scale, read by ``ablations/efficiency.yaml``. ``python -m occbench.bench`` without ``--only`` runs everything
 and rewrites the file; a run with ``--only`` or ``--scale`` merges into it: its rows replace those of the same
-name and scale, the others stay, each with the ``date`` of its run.
+name and scale, the others stay, each with the ``date`` of its run. ``--show FILE [--markdown]`` prints the tables of a
+saved run (as Markdown: the tables of ``docs/benchmarks.md``) without measuring.
 """
 
 from __future__ import annotations
@@ -746,10 +747,12 @@ def render_tables(results: dict) -> list:
                     "note"):
             t.add_column(col, justify="left" if col in ("kernel", "input", "note") else "right")
         for k in results["kernels"]:
-            note = k.get("note", "")
+            notes = [k.get("note", "")]
             if k.get("ratio_input", "same") != "same":
-                note = f"ratio on {k['ratio_input']}; full input {_fmt(k['full_forward_s'])} s" + (
-                    f"; {note}" if note else "")
+                notes.insert(0, f"ratio on {k['ratio_input']}; full input {_fmt(k['full_forward_s'])} s")
+            if k.get("full_train_s") is not None:
+                notes.append(f"fwd+bwd {_fmt(k['full_train_s'])} s, {_fmt(k.get('full_train_peak_mb'))} MB")
+            note = "; ".join(n for n in notes if n)
             t.add_row(k["name"], k["scale"], k["input"], _fmt(k["optimised_s"]), _fmt(k["reference_s"]),
                       f"{k['ratio']:.1f}x", f"{k['max_abs_diff']:.1e}", _fmt(k.get("full_forward_peak_mb")), note)
         tables.append(t)
@@ -757,12 +760,14 @@ def render_tables(results: dict) -> list:
         t = Table(title="Synthetic data (median s per sample) beside the training step")
         for col in ("what", "scale", "input", "s/sample", "samples/s", "training step s/sample"):
             t.add_column(col, justify="left" if col in ("what", "input") else "right")
-        steps = {(m["name"], m["scale"]): m.get("train_s") for m in results.get("models", [])}
+        # A paper-scale training step too slow for this machine: its forward pass is the lower bound.
+        steps = {(m["name"], m["scale"]): _fmt(m["train_s"]) if m.get("train_s") is not None
+                 else f"forward only {_fmt(m['forward_s'])}" for m in results.get("models", []) if "forward_s" in m}
         for d in results["data"]:
             model = "vishall3d" if d["name"].endswith("mono") else "gauss_warp_lidar"
             step = steps.get((model, d["scale"])) if d["name"].startswith("loader") else None
             t.add_row(d["name"], d["scale"], d["input"], _fmt(d["seconds_per_sample"]), _fmt(d["samples_per_s"]),
-                      f"{_fmt(step)} ({model})" if step else "")
+                      f"{step} ({model})" if step else "")
         tables.append(t)
     for m in results.get("models", []):
         if m.get("gpu_estimate_mb"):
@@ -778,6 +783,22 @@ def render_tables(results: dict) -> list:
                 t.add_row(f"GPU estimate: {key}", "", _fmt(value))
             tables.append(t)
     return tables
+
+
+def markdown(tables: list) -> str:
+    """The rich tables of :func:`render_tables` as GitHub-flavoured Markdown (for ``docs/benchmarks.md``)."""
+    blocks = []
+    for table in tables:
+        columns = table.columns
+        align = {"left": "---", "right": "---:"}
+        def cells(values) -> str:
+            return "| " + " | ".join(str(v).replace("|", "\\|") for v in values) + " |"
+
+        lines = [f"### {table.title}", "", cells(c.header for c in columns),
+                 "|" + "|".join(align.get(c.justify, "---") for c in columns) + "|"]
+        lines += [cells(row) for row in zip(*(c.cells for c in columns), strict=True)]
+        blocks.append("\n".join(lines))
+    return "\n\n".join(blocks) + "\n"
 
 
 def run(names: list[str], scales: list[str], repeats: int, max_rss_gb: float, max_step_s: float,
@@ -826,6 +847,14 @@ def merge_results(old: dict, new: dict) -> dict:
     return merged
 
 
+def show(results: dict, console, as_markdown: bool) -> None:
+    if as_markdown:
+        print(markdown(render_tables(results)), end="")
+        return
+    for table in render_tables(results):
+        console.print(table)
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m occbench.bench", description=__doc__.split("\n\n")[1],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -841,6 +870,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--model-timeout-s", type=float, default=900.0, help="stop a model's process after this")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads (default 1: stable timings on a shared machine)")
+    parser.add_argument("--show", metavar="JSON", help="print the tables of an earlier run's JSON; measure nothing")
+    parser.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.repeats < 1:
@@ -857,6 +888,13 @@ def main(argv: list[str] | None = None) -> dict | None:
     from rich.console import Console
 
     console = Console(width=None if sys.stdout.isatty() else 200)
+    if args.show:
+        try:
+            results = read_json(args.show)
+        except (OSError, ValueError) as error:
+            raise SystemExit(f"{args.show}: cannot read benchmark results ({error})") from None
+        show(results, console, args.markdown)
+        return results
     names = [n.strip() for n in args.only.split(",") if n.strip()] or [*MODELS, *KERNELS]
     unknown = [n for n in names if n not in MODELS and n not in KERNELS]
     if unknown:
@@ -873,8 +911,7 @@ def main(argv: list[str] | None = None) -> dict | None:
     results = run(names, scales, args.repeats, args.max_rss_gb, args.max_step_s, args.model_timeout_s,
                   lambda msg: console.log(msg))
     results["command"] = "python -m occbench.bench " + " ".join(argv if argv is not None else sys.argv[1:])
-    for table in render_tables(results):
-        console.print(table)
+    show(results, console, args.markdown)
     if previous is not None:
         results = merge_results(previous, results)
     atomic_write_json(out, results)
