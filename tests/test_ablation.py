@@ -156,6 +156,8 @@ def test_report_on_fixture_results_with_seeds_and_missing_rows(tmp_path):
     assert (out / "tiny_lr.csv").is_file() and (out / "tiny_lr.tex").is_file() and (out / "tiny_lr.png").is_file()
     index = (out / "index.md").read_text()
     assert "[tiny_lr](tiny_lr.md)" in index and "| 2/3 |" in index
+    # Only tiny_lr was written, but the index still lists the other table.
+    assert "[tiny_twin](tiny_twin.md)" in index and not (out / "tiny_twin.md").exists()
 
 
 @pytest.mark.slow

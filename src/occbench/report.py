@@ -4,6 +4,7 @@ Turns the runs under ``results/<scale>/`` into one table per ablation file, besi
 numbers: ``reports/<table>.{md,tex,csv,png}`` and ``reports/index.md``. Per row: mean ± std over seeds
 and their count, the paper's value, the delta against the table's reference row beside the paper's
 delta, and whether the two deltas have the same sign. Rows without results are shown as missing.
+``tables=a,b`` rewrites only those tables' files; ``index.md`` always lists every table.
 """
 
 from __future__ import annotations
@@ -193,8 +194,7 @@ def _sub(text: str, replace: dict[str, str]) -> str:
     return text
 
 
-def write_table(table: Table, results: dict[str, RowResult], out: Path, scale: str) -> pd.DataFrame:
-    frame = build_frame(table, results)
+def write_table(table: Table, results: dict[str, RowResult], frame: pd.DataFrame, out: Path, scale: str) -> None:
     notes = [f"- `{r.name}`: {r.note}" for r in table.rows if r.note]
     details = [m for m in table.metrics if m not in headline_metrics(table)]
     if details:
@@ -210,7 +210,6 @@ def write_table(table: Table, results: dict[str, RowResult], out: Path, scale: s
                                           label=f"tab:{table.name}")
     atomic_write_text(out / f"{table.name}.tex", latex)
     plot(table, frame, results, out / f"{table.name}.png")
-    return frame
 
 
 def sign_counts(frame: pd.DataFrame) -> tuple[int, int]:
@@ -228,13 +227,17 @@ def report(scale: str = "smoke", results_dir: str | Path = "results", out: str |
              "Our numbers come from the data named in each table (the synthetic benchmark unless a real "
              "dataset was configured); the paper's numbers are as printed.", "",
              "| table | source | rows with results | deltas agreeing in sign with the paper |", "|---|---|---|---|"]
-    for table in load_tables(tables, ablations_dir):
+    # The index lists every table, so that regenerating a few tables leaves the others' rows in it.
+    selected = {table.name for table in load_tables(tables, ablations_dir)}
+    for table in load_tables("all", ablations_dir):
         results = {}
         if table.kind == "train":
             results = collect(table, results_dir, scale)
         elif table.kind == "bench":
             table, results = bench_rows(table, results_dir / "bench.json")
-        frame = write_table(table, results, out, scale)
+        frame = build_frame(table, results)
+        if table.name in selected:
+            write_table(table, results, frame, out, scale)
         done = sum(1 for r in results.values() if r.seeds)
         agree, compared = sign_counts(frame)
         index.append(f"| [{table.name}]({table.name}.md) | {table.source} | {done}/{len(table.runnable)} | "
