@@ -25,9 +25,9 @@ Method:
 The JSON (default ``results/bench.json``) holds every measurement, the machine, and ``efficiency`` rows
 (``params_m``, ``memory_mb`` = training-step peak, ``seconds`` = inference per frame) per stage model and
 scale, read by ``ablations/efficiency.yaml``. ``python -m occbench.bench`` without ``--only`` runs everything
-and rewrites the file; a run with ``--only`` or ``--scale`` merges into it: its rows replace those of the same
-name and scale, the others stay, each with the ``date`` of its run. ``--show FILE [--markdown]`` prints the tables of a
-saved run (as Markdown: the tables of ``docs/benchmarks.md``) without measuring.
+and rewrites the file; a run with ``--only`` or ``--scale`` merges into it: its rows replace those of the
+same name and scale, the others stay, each with the ``date`` of its run. ``--show FILE [--markdown]`` prints
+the tables of a saved run (as Markdown: the tables of ``docs/benchmarks.md``) without measuring.
 """
 
 from __future__ import annotations
