@@ -131,7 +131,7 @@ def test_ray_caster_matches_per_primitive_loop(rig):
 def test_random_sample_passes_the_data_contract_with_the_real_rigs():
     for exp in ("vishall3d", "gausstr"):
         cfg = bench.compose(exp, "smoke", bench._data_overrides())
-        info, rig, _ = bench.dataset_info_and_rig(cfg)
+        info, rig = bench.dataset_info_and_rig(cfg)
         sample = bench.random_sample(info, rig)  # check_sample inside
         assert set(sample) == set(info.keys)
 

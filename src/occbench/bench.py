@@ -170,7 +170,7 @@ def dataset_info_and_rig(cfg):
     from hydra.utils import instantiate
 
     datamodule = instantiate(cfg.data)
-    return datamodule.info, datamodule.config.make_rig(), datamodule.config
+    return datamodule.info, datamodule.config.make_rig()
 
 
 def random_sample(info, rig, seed: int = 0) -> dict:
@@ -224,14 +224,14 @@ def build_stage(name: str, scale: str):
     exp = MODELS[name][0]
     if name == "semantic_tuning":
         pre_cfg = compose(SEMANTIC_TUNING_PRETRAIN, scale, [*_data_overrides(), "model.backbone.weights=null"])
-        info, rig, _ = dataset_info_and_rig(pre_cfg)
+        info, rig = dataset_info_and_rig(pre_cfg)
         pretrain = instantiate(pre_cfg.model, _partial_=True, _convert_="all")(info=info)
         cfg = compose(exp, scale, [*_data_overrides(), "model.pretrained_ckpt=none"])
         stage = instantiate(cfg.model, _partial_=True, _convert_="all")(
             info=info, pretrain_hparams=dict(pretrain.hparams))
         return stage, info, rig
     cfg = compose(exp, scale, [*_data_overrides(), "model.backbone.weights=null"])
-    info, rig, _ = dataset_info_and_rig(cfg)
+    info, rig = dataset_info_and_rig(cfg)
     stage = instantiate(cfg.model, _partial_=True, _convert_="all")(info=info)
     return stage, info, rig
 
@@ -375,30 +375,28 @@ def measure_model(name: str, scale: str, repeats: int, max_step_s: float, write:
     write(result)
 
     if name == "vishall3d":
+        def write_estimate(amp_total_mb: float, note: str) -> None:
+            result.update(activations_amp_total_mb=amp_total_mb, amp_note=note,
+                          gpu_estimate_mb=gpu_estimate(params_m, trainable_m, amp_total_mb,
+                                                       result["activations_total_mb"], result.get("train_peak_mb"),
+                                                       result["forward_peak_mb"]))
+            write(result)
+
         stage.train()
         act = activation_breakdown(stage, batch)
         result["activations_mb"] = act
         result["activations_total_mb"] = sum(act.values())
         # Written first with the half-of-fp32 assumption, so that a stopped autocast run still leaves an estimate.
-        result["activations_amp_total_mb"] = 0.5 * result["activations_total_mb"]
-        result["amp_note"] = "assumed half of fp32 (autocast run not finished)"
-        result["gpu_estimate_mb"] = gpu_estimate(params_m, trainable_m, result["activations_amp_total_mb"],
-                                                 result["activations_total_mb"], result.get("train_peak_mb"),
-                                                 result["forward_peak_mb"])
-        write(result)
+        assumed = 0.5 * result["activations_total_mb"]
+        write_estimate(assumed, "assumed half of fp32 (autocast run not finished)")
         amp_dtype = torch.float16 if dev.type == "cuda" else torch.bfloat16
         try:
             act_amp = activation_breakdown(stage, batch, amp_dtype)
-            result["activations_amp_mb"] = act_amp
-            result["activations_amp_total_mb"] = sum(act_amp.values())
-            result["amp_note"] = f"measured under torch.autocast({dev.type}, {amp_dtype})"
         except RuntimeError as err:  # an op without a reduced-precision kernel on this device
-            result["activations_amp_total_mb"] = 0.5 * result["activations_total_mb"]
-            result["amp_note"] = f"autocast failed ({str(err)[:80]}); assumed half of fp32"
-        result["gpu_estimate_mb"] = gpu_estimate(params_m, trainable_m, result["activations_amp_total_mb"],
-                                                 result["activations_total_mb"], result.get("train_peak_mb"),
-                                                 result["forward_peak_mb"])
-        write(result)
+            write_estimate(assumed, f"autocast failed ({str(err)[:80]}); assumed half of fp32")
+        else:
+            result["activations_amp_mb"] = act_amp
+            write_estimate(sum(act_amp.values()), f"measured under torch.autocast({dev.type}, {amp_dtype})")
     return result
 
 
@@ -445,6 +443,16 @@ def _ratio(opt: dict, ref: dict) -> float:
     return ref["median_s"] / opt["median_s"] if opt["median_s"] > 0 else math.inf
 
 
+def kernel_row(name: str, scale: str, input: str, optimised: str, reference: str, opt: dict, ref: dict,
+               max_abs_diff: float, **extra: Any) -> dict:
+    """One row of the hot-path table from the :func:`timed` results ``opt`` and ``ref`` on the same input;
+    ``extra`` adds or overrides keys (e.g. ``ratio_input`` when the ratio is taken on a smaller input)."""
+    return {"name": name, "scale": scale, "input": input, "optimised": optimised, "reference": reference,
+            "ratio_input": "same", "optimised_s": opt["median_s"], "reference_s": ref["median_s"],
+            "ratio": _ratio(opt, ref), "max_abs_diff": max_abs_diff, "full_forward_peak_mb": opt["peak_mb"],
+            "reference_peak_mb": ref["peak_mb"], "memory": opt["memory"], "note": ref.get("note", ""), **extra}
+
+
 def _random_gaussians(n: int, lower, upper, gen: torch.Generator, dim: int, dev: torch.device):
     """``n`` Gaussians uniformly in a box, scales log-uniform in 0.2–2 m, random rotations."""
     lower, upper = torch.tensor(lower), torch.tensor(upper)
@@ -485,15 +493,12 @@ def bench_renderer(scale: str, repeats: int) -> dict:
         diff = max(float((a - b).abs().max()) for a, b in zip(run(views), run(views, reference=True), strict=True))
     means.requires_grad_(True)
     train = timed(lambda: sum(t.sum() for t in run(slice(None))).backward(), repeats)
-    return {"name": "renderer", "scale": scale, "input": f"{rig.num_cameras}x{height}x{width}, {n} Gaussians, D={dim}",
-            "optimised": "rasterize(backend='torch') (tiled, culled, chunked)",
-            "reference": "rasterize_dense_reference",
-            "ratio_input": "same" if cams == rig.num_cameras else f"{cams}x{height}x{width}, {n} Gaussians",
-            "optimised_s": opt["median_s"],
-            "reference_s": ref["median_s"], "ratio": _ratio(opt, ref), "max_abs_diff": diff,
-            "full_forward_s": full["median_s"], "full_forward_peak_mb": full["peak_mb"],
-            "full_train_s": train["median_s"], "full_train_peak_mb": train["peak_mb"],
-            "reference_peak_mb": ref["peak_mb"], "memory": full["memory"], "note": ref.get("note", "")}
+    ratio_input = "same" if cams == rig.num_cameras else f"{cams}x{height}x{width}, {n} Gaussians"
+    return kernel_row("renderer", scale, f"{rig.num_cameras}x{height}x{width}, {n} Gaussians, D={dim}",
+                      "rasterize(backend='torch') (tiled, culled, chunked)", "rasterize_dense_reference", opt, ref,
+                      diff, ratio_input=ratio_input,
+                      full_forward_s=full["median_s"], full_forward_peak_mb=full["peak_mb"],
+                      full_train_s=train["median_s"], full_train_peak_mb=train["peak_mb"], memory=full["memory"])
 
 
 def bench_voxelizer(scale: str, repeats: int) -> list[dict]:
@@ -526,16 +531,11 @@ def bench_voxelizer(scale: str, repeats: int) -> list[dict]:
     rows = []
     for whole_grid, name, label in ((True, "voxelizer", "GaussTR's: per Gaussian, every voxel of the grid"),
                                     (False, "voxelizer_box_loop", "per Gaussian, clipped to its box")):
-        ref = refs[whole_grid]
         diff = max(float((a - b).abs().max()) for a, b in zip(ours, references[whole_grid], strict=True))
-        rows.append({"name": name, "scale": scale,
-                     "input": f"{n} Gaussians -> {'x'.join(map(str, grid.shape))}, D={dim}",
-                     "optimised": "voxelize (blocked, no scatter)",
-                     "reference": f"voxelize_loop_reference(whole_grid={whole_grid}) ({label})",
-                     "ratio_input": "same", "optimised_s": opt["median_s"], "reference_s": ref["median_s"],
-                     "ratio": _ratio(opt, ref), "max_abs_diff": diff, "full_forward_peak_mb": opt["peak_mb"],
-                     "full_train_s": train["median_s"], "full_train_peak_mb": train["peak_mb"],
-                     "reference_peak_mb": ref["peak_mb"], "memory": opt["memory"], "note": ref.get("note", "")})
+        rows.append(kernel_row(name, scale, f"{n} Gaussians -> {'x'.join(map(str, grid.shape))}, D={dim}",
+                               "voxelize (blocked, no scatter)",
+                               f"voxelize_loop_reference(whole_grid={whole_grid}) ({label})", opt, refs[whole_grid],
+                               diff, full_train_s=train["median_s"], full_train_peak_mb=train["peak_mb"]))
     return rows
 
 
@@ -569,13 +569,9 @@ def bench_lift_splat(scale: str, repeats: int) -> dict:
         opt = timed(lambda: lift_splat(*args), repeats)
         ref = timed_reference(lambda: lift_splat_loop_reference(*args), repeats)
         diff = float((lift_splat(*args) - lift_splat_loop_reference(*args)).abs().max())
-    return {"name": "lift_splat", "scale": scale,
-            "input": f"[1,{channels},{height // stride},{width // stride}] x {bins} bins -> "
-                     f"{'x'.join(map(str, grid.shape))}",
-            "optimised": "lift_splat (bins chunked, index_add)", "reference": "lift_splat_loop_reference (per pixel)",
-            "ratio_input": "same", "optimised_s": opt["median_s"], "reference_s": ref["median_s"],
-            "ratio": _ratio(opt, ref), "max_abs_diff": diff, "full_forward_peak_mb": opt["peak_mb"],
-            "reference_peak_mb": ref["peak_mb"], "memory": opt["memory"], "note": ref.get("note", "")}
+    return kernel_row("lift_splat", scale, f"[1,{channels},{height // stride},{width // stride}] x {bins} bins -> "
+                      f"{'x'.join(map(str, grid.shape))}", "lift_splat (bins chunked, index_add)",
+                      "lift_splat_loop_reference (per pixel)", opt, ref, diff)
 
 
 def bench_deform_attn3d(scale: str, repeats: int) -> dict:
@@ -599,12 +595,9 @@ def bench_deform_attn3d(scale: str, repeats: int) -> dict:
         ref = timed_reference(lambda: deform_attn3d_loop_reference(attn, query, ref_points, volume), repeats)
         diff = float((attn(query, ref_points, volume)
                       - deform_attn3d_loop_reference(attn, query, ref_points, volume)).abs().max())
-    return {"name": "deform_attn3d", "scale": scale,
-            "input": f"C={channels}, 4 heads x 4 points, {query.shape[1]} queries on {'x'.join(map(str, size))}",
-            "optimised": "DeformAttn3D (grid_sample)", "reference": "deform_attn3d_loop_reference (per query)",
-            "ratio_input": "same", "optimised_s": opt["median_s"], "reference_s": ref["median_s"],
-            "ratio": _ratio(opt, ref), "max_abs_diff": diff, "full_forward_peak_mb": opt["peak_mb"],
-            "reference_peak_mb": ref["peak_mb"], "memory": opt["memory"], "note": ref.get("note", "")}
+    return kernel_row("deform_attn3d", scale,
+                      f"C={channels}, 4 heads x 4 points, {query.shape[1]} queries on {'x'.join(map(str, size))}",
+                      "DeformAttn3D (grid_sample)", "deform_attn3d_loop_reference (per query)", opt, ref, diff)
 
 
 def _synthetic_configs(scale: str) -> dict:
@@ -639,14 +632,12 @@ def bench_raycaster(scale: str, repeats: int) -> list[dict]:
             same = all(torch.equal(a, b) for a, b in zip(render_cameras(*args).values(),
                                                          render_cameras_loop_reference(*args).values(), strict=True))
         h, w = rig.image_size
-        rows.append({"name": f"raycaster_{rig_name}", "scale": scale,
-                     "input": f"{rig.num_cameras}x{h}x{w}, {scene.num_primitives} primitives, one frame",
-                     "optimised": "render_cameras (screen-rectangle pairs)",
-                     "reference": "render_cameras_loop_reference (per primitive, all rays)", "ratio_input": "same",
-                     "optimised_s": opt["median_s"], "reference_s": ref["median_s"], "ratio": _ratio(opt, ref),
-                     "max_abs_diff": 0.0 if same else float("nan"), "memory": opt["memory"],
-                     "full_forward_peak_mb": opt["peak_mb"], "reference_peak_mb": ref["peak_mb"],
-                     "note": "one thread" + (f"; {ref['note']}" if ref.get("note") else "")})
+        rows.append(kernel_row(f"raycaster_{rig_name}", scale,
+                               f"{rig.num_cameras}x{h}x{w}, {scene.num_primitives} primitives, one frame",
+                               "render_cameras (screen-rectangle pairs)",
+                               "render_cameras_loop_reference (per primitive, all rays)", opt, ref,
+                               0.0 if same else float("nan"),
+                               note="one thread" + (f"; {ref['note']}" if ref.get("note") else "")))
     return rows
 
 
@@ -675,9 +666,9 @@ def bench_data(scale: str, repeats: int, cache_root: Path, loader: bool, generat
             times = gen_times[1:] if scale != "paper" and len(gen_times) > 1 else gen_times
             median = statistics.median(times)
             h, w = datamodule.config.image_size
+            rig = datamodule.config.make_rig()
             rows.append({"name": f"generator_{rig_name}", "scale": scale,
-                         "input": f"{datamodule.config.make_rig().num_cameras}x{h}x{w}, 3 frames, "
-                                  f"{'x'.join(map(str, datamodule.config.make_rig().grid.shape))} labels",
+                         "input": f"{rig.num_cameras}x{h}x{w}, 3 frames, {'x'.join(map(str, rig.grid.shape))} labels",
                          "seconds_per_sample": median, "samples_per_s": 1 / median, "runs_s": times,
                          "note": "one thread, includes writing the cache entry"})
         if loader:
