@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from occbench.data.classes import OCC3D_NUSCENES, SEMANTIC_KITTI
 from occbench.data.contract import check_sample
 from occbench.data.synthetic import SyntheticDataModule, SyntheticDataset, generate_labels, generate_sample
+from occbench.errors import ConfigError
 
 SMALL = {"image_size": (32, 96), "voxel_size": 1.6, "teacher_dim": 16, "lidar_azimuths": 256}
 SMALL_SURROUND = {"image_size": (32, 48), "voxel_size": 3.2, "teacher_dim": 16, "lidar_azimuths": 256}
@@ -77,3 +79,12 @@ def test_identical_across_worker_counts_and_runs(tmp_path):
     for other in batches[1:]:
         for a, b in zip(batches[0], other, strict=True):
             _same(a, b)
+
+
+def test_train_fraction_keeps_the_first_training_samples_and_rejects_values_outside_0_1():
+    dm = SyntheticDataModule(rig="mono", num_train=5, num_val=1, num_test=1, train_fraction=0.5, **SMALL)
+    assert dm.sizes == {"train": 2, "val": 1, "test": 1}  # round(2.5) = 2, the rest untouched
+    assert SyntheticDataModule(rig="mono", num_train=5, train_fraction=0.01, **SMALL).sizes["train"] == 1
+    for bad in (0.0, 1.5):
+        with pytest.raises(ConfigError, match=r"data.train_fraction=.*expected a fraction in \(0, 1\]"):
+            SyntheticDataModule(rig="mono", num_train=5, train_fraction=bad, **SMALL)

@@ -19,8 +19,8 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset
 
-from occbench.data.sampling import make_loader
-from occbench.errors import ConfigError, DataError
+from occbench.data.sampling import check_train_fraction, make_loader
+from occbench.errors import DataError
 from occbench.geometry.camera import project_points
 from occbench.utils import atomic_write_json, read_json
 
@@ -280,9 +280,7 @@ class RealDataModule(L.LightningDataModule):
                  num_workers: int = 0, cache_dir: str | None = None, validate: bool = True,
                  train_fraction: float = 1.0) -> None:
         super().__init__()
-        if not 0.0 < train_fraction <= 1.0:
-            raise ConfigError(f"data.train_fraction={train_fraction}: expected a fraction in (0, 1]")
-        self.train_fraction = train_fraction
+        self.train_fraction = check_train_fraction(train_fraction)
         if test_on not in SPLITS:
             raise DataError(f"data.test_on={test_on!r}: expected one of {SPLITS}")
         missing = [s for s in SPLITS if s not in splits]

@@ -9,6 +9,15 @@ import torch
 import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from occbench.errors import ConfigError
+
+
+def check_train_fraction(fraction: float) -> float:
+    """``data.train_fraction``: the share of the training split used (its first samples), in ``(0, 1]``."""
+    if not 0.0 < fraction <= 1.0:
+        raise ConfigError(f"data.train_fraction={fraction}: expected a fraction in (0, 1]")
+    return fraction
+
 
 def _world() -> tuple[int, int]:
     if dist.is_available() and dist.is_initialized():

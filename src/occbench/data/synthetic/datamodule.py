@@ -16,10 +16,9 @@ from torch.utils.data import DataLoader, Dataset
 
 from occbench.data.collate import collate
 from occbench.data.info import DatasetInfo
-from occbench.data.sampling import make_loader
+from occbench.data.sampling import check_train_fraction, make_loader
 from occbench.data.synthetic.generator import SPLITS, SyntheticConfig, generate_labels, generate_sample
 from occbench.data.synthetic.standins import class_prototypes
-from occbench.errors import ConfigError
 
 _IMAGES = ("img", "img_prev", "img_next")
 
@@ -145,8 +144,7 @@ class SyntheticDataModule(L.LightningDataModule):
                  lidar_azimuths: int = 1024, supersample: int = 2, dynamic: bool = True, shuffle: bool = True,
                  pin_memory: bool = False, train_fraction: float = 1.0) -> None:
         super().__init__()
-        if not 0.0 < train_fraction <= 1.0:
-            raise ConfigError(f"data.train_fraction={train_fraction}: expected a fraction in (0, 1]")
+        check_train_fraction(train_fraction)
         self.config = SyntheticConfig(rig=rig, image_size=tuple(image_size), voxel_size=voxel_size, seed=seed,
                                       depth_noise=depth_noise, teacher_dim=teacher_dim, lidar_beams=lidar_beams,
                                       lidar_azimuths=lidar_azimuths, supersample=supersample, dynamic=dynamic)
