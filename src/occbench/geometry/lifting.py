@@ -1,4 +1,5 @@
-"""Lifting image features and depth into voxel volumes: hard assignment, UDF, RoI pooling, Lift-Splat.
+"""Lifting image features and depth into voxel volumes: hard assignment (by projection or by depth), UDF,
+RoI pooling, Lift-Splat.
 
 All pixel coordinates are full-image continuous coordinates with pixel centres at +0.5; a feature map of
 stride ``s`` has its pixel ``j`` covering image coordinates ``[j·s, (j+1)·s)``.
@@ -10,7 +11,7 @@ import itertools
 
 import torch
 import torch.nn.functional as F
-from torchvision.ops import roi_align
+from torchvision.ops import roi_align, roi_pool
 
 from occbench.geometry.camera import in_image, pixel_rays, project_points, transform_points
 from occbench.geometry.grid import GridSpec
@@ -68,8 +69,12 @@ def udf_encoding(u: torch.Tensor, beta: float = 10.0, radius: float = 1.0) -> to
     return torch.where(u <= radius, code, torch.zeros_like(code))
 
 
+# The VisHall3D code's relative cut-off (``models/modules/vfnet.py`` L235): u > 0.2 m and u / D > 0.1 → 0.
+RELATIVE_CUTOFF_MIN_M, RELATIVE_CUTOFF_RATIO = 0.2, 0.1
+
+
 def voxel_udf(points: torch.Tensor, K: torch.Tensor, cam_from_ego: torch.Tensor, depth: torch.Tensor,
-              beta: float = 10.0, radius: float = 1.0) -> torch.Tensor:
+              beta: float = 10.0, radius: float = 1.0, relative_cutoff: bool = False) -> torch.Tensor:
     """UDF encoding of ``u = |d_v − D(x_v, y_v)|`` for every point (VisHall3D's visible-frontier cue).
 
     Args:
@@ -77,13 +82,51 @@ def voxel_udf(points: torch.Tensor, K: torch.Tensor, cam_from_ego: torch.Tensor,
         K: ``[B, 3, 3]`` intrinsics of the ``H×W`` image.
         cam_from_ego: ``[B, 4, 4]``.
         depth: ``[B, H, W]`` depth map (0 = none).
+        beta, radius: see :func:`udf_encoding` (the paper's truncation ``u > r → 0``).
+        relative_cutoff: also zero the code where ``u > 0.2 m`` and ``u / D > 0.1`` (the public code's
+            relative band, which is thinner than ``radius`` closer than 10 m).
 
     Returns:
         ``[B, N]``; 0 for points out of view or on pixels without depth.
     """
     z, map_depth, in_view = lookup_depth(points, K, cam_from_ego, depth)
-    code = udf_encoding((z - map_depth).abs(), beta, radius)
-    return torch.where(in_view & (map_depth > 0), code, torch.zeros_like(code))
+    u = (z - map_depth).abs()
+    keep = in_view & (map_depth > 0)
+    if relative_cutoff:
+        keep = keep & ~((u > RELATIVE_CUTOFF_MIN_M) & (u > RELATIVE_CUTOFF_RATIO * map_depth))
+    code = udf_encoding(u, beta, radius)
+    return torch.where(keep, code, torch.zeros_like(code))
+
+
+def pixel_hits(depth: torch.Tensor, K: torch.Tensor, cam_from_ego: torch.Tensor, grid: GridSpec) -> torch.Tensor:
+    """Voxels containing a back-projected pixel of ``depth`` (hard assignment: one voxel per pixel).
+
+    Pixel ``(v, u)``'s centre at camera depth ``D(v, u)`` is unprojected to the ego frame and marks the voxel
+    holding it; pixels without depth mark nothing.
+
+    Args:
+        depth: ``[B, H, W]`` depth map (0 = none).
+        K: ``[B, 3, 3]`` intrinsics of the ``H×W`` image.
+        cam_from_ego: ``[B, 4, 4]``.
+        grid: the voxel grid (ego frame).
+
+    Returns:
+        ``[B, X, Y, Z]`` float, 1 in every hit voxel and 0 elsewhere.
+    """
+    if depth.dim() != 3 or K.shape != (depth.shape[0], 3, 3) or cam_from_ego.shape != (depth.shape[0], 4, 4):
+        raise ValueError(f"expected depth [B,H,W], K [B,3,3], cam_from_ego [B,4,4], got {tuple(depth.shape)}, "
+                         f"{tuple(K.shape)}, {tuple(cam_from_ego.shape)}")
+    b, height, width = depth.shape
+    rays = pixel_rays(K, height, width).reshape(b, -1, 3)
+    d = depth.reshape(b, -1, 1)
+    idx = grid.world_to_index(transform_points(torch.linalg.inv(cam_from_ego), rays * d))
+    keep = grid.contains(idx) & (d[..., 0] > 0)
+    nx, ny, nz = grid.shape
+    flat = (idx[..., 0] * ny + idx[..., 1]) * nz + idx[..., 2]
+    flat = flat + torch.arange(b, device=depth.device)[:, None] * grid.num_voxels
+    hits = depth.new_zeros(b * grid.num_voxels)
+    hits[flat[keep]] = 1.0
+    return hits.view(b, nx, ny, nz)
 
 
 def _check_feat(feat: torch.Tensor, K: torch.Tensor, cam_from_ego: torch.Tensor, stride: int) -> None:
@@ -124,14 +167,16 @@ _CORNERS = torch.tensor(list(itertools.product((-0.5, 0.5), repeat=3)))
 
 def roi_voxel_features(feat: torch.Tensor, stride: int, grid: GridSpec, K: torch.Tensor,
                        cam_from_ego: torch.Tensor, image_size: tuple[int, int], output_size: int = 2,
-                       sampling_ratio: int = 2, chunk_size: int = 65536) -> torch.Tensor:
-    """Per-voxel image features RoI-aligned over each voxel's projected box (VisHall3D).
+                       sampling_ratio: int = 2, chunk_size: int = 65536, mode: str = "align") -> torch.Tensor:
+    """Per-voxel image features pooled over each voxel's projected box (VisHall3D).
 
     The box is the bounding box of the voxel's 8 projected corners (corners behind the camera left out),
-    clipped to the image; ``torchvision.ops.roi_align`` (``aligned=True``, so box coordinates follow the
-    +0.5 pixel-centre convention) pools ``output_size×output_size`` bins that are then averaged. Voxels
-    whose centre is behind the camera or projects outside the image get 0. Voxels are processed in chunks
-    of ``chunk_size`` to bound memory.
+    clipped to the image. ``mode="align"``: ``torchvision.ops.roi_align`` (``aligned=True``, so box
+    coordinates follow the +0.5 pixel-centre convention) pools ``output_size×output_size`` bins that are then
+    averaged; ``mode="max"``: ``torchvision.ops.roi_pool`` (max over the box's quantised feature cells; the
+    VisHall3D code's ``ops.roi_pool`` with ``output_size=1``), bins averaged likewise. Voxels whose centre is
+    behind the camera or projects outside the image get 0. Voxels are processed in chunks of ``chunk_size``
+    to bound memory.
 
     Args:
         feat: ``[B, C, h, w]`` feature map of stride ``stride``.
@@ -146,6 +191,8 @@ def roi_voxel_features(feat: torch.Tensor, stride: int, grid: GridSpec, K: torch
     _check_feat(feat, K, cam_from_ego, stride)
     if output_size < 1 or chunk_size < 1:
         raise ValueError(f"output_size and chunk_size must be positive, got {output_size}, {chunk_size}")
+    if mode not in ("align", "max"):
+        raise ValueError(f"mode must be 'align' or 'max', got {mode!r}")
     b, c = feat.shape[:2]
     height, width = image_size
     centers = grid.centers(device=feat.device, dtype=K.dtype).reshape(-1, 3)
@@ -167,8 +214,11 @@ def roi_voxel_features(feat: torch.Tensor, stride: int, grid: GridSpec, K: torch
         lo = torch.minimum(lo.clamp(min=0), size)
         hi = torch.minimum(hi.clamp(min=0), size)
         boxes = torch.cat([batch_idx[:, None].to(K.dtype), lo, hi], dim=1).to(feat.dtype)
-        pooled = roi_align(feat, boxes, output_size=output_size, spatial_scale=1.0 / stride,
-                           sampling_ratio=sampling_ratio, aligned=True)
+        if mode == "align":
+            pooled = roi_align(feat, boxes, output_size=output_size, spatial_scale=1.0 / stride,
+                               sampling_ratio=sampling_ratio, aligned=True)
+        else:
+            pooled = roi_pool(feat, boxes, output_size=output_size, spatial_scale=1.0 / stride)
         out[batch_idx, :, start + voxel_idx] = pooled.mean(dim=(2, 3))
     return out.reshape(b, c, *grid.shape)
 
