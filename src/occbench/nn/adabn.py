@@ -1,4 +1,5 @@
-"""Adaptive BatchNorm: non-affine BatchNorm with a per-sample affine predicted from the noise level."""
+"""Adaptive BatchNorm: non-affine BatchNorm with an affine predicted from the noise level (per sample) or from
+a condition volume (per voxel)."""
 
 from __future__ import annotations
 
@@ -43,3 +44,37 @@ class AdaptiveBatchNorm3d(nn.Module):
             raise ValueError(f"expected level [{x.shape[0]}], got {tuple(level.shape)}")
         gamma, beta = self.affine(level)
         return self.norm(x) * (1 + gamma[:, :, None, None, None]) + beta[:, :, None, None, None]
+
+
+class MapAdaptiveBatchNorm3d(nn.Module):
+    """Non-affine BatchNorm modulated per voxel by a condition volume (the VisHall3D code's AdaBN).
+
+    ``out = norm(x) · (1 + γ) + β`` with ``[γ, β] = net(cond)``, ``net`` = 3×3×3 conv (``C/2``) → ReLU →
+    3×3×3 conv (``C``) → ReLU → 1×1×1 conv (``2C``, no bias): the code's ``t_embedder`` on the folded
+    per-voxel displacement map (``luang321/vishall3d`` ``models/modules/Hmae.py`` L66-70, L166-169). The last
+    layer starts at zero (the code keeps PyTorch's default), so training starts from plain normalisation.
+
+    Args:
+        num_features: channels ``C`` of ``x``.
+        cond_channels: channels of ``cond``.
+    """
+
+    def __init__(self, num_features: int, cond_channels: int) -> None:
+        super().__init__()
+        self.num_features = num_features
+        self.norm = nn.BatchNorm3d(num_features, affine=False)
+        hidden = max(num_features // 2, 1)
+        self.net = nn.Sequential(nn.Conv3d(cond_channels, hidden, 3, padding=1), nn.ReLU(inplace=True),
+                                 nn.Conv3d(hidden, num_features, 3, padding=1), nn.ReLU(inplace=True),
+                                 nn.Conv3d(num_features, 2 * num_features, 1, bias=False))
+        nn.init.zeros_(self.net[-1].weight)
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """``x`` ``[B, C, X, Y, Z]``, ``cond`` ``[B, Cc, X, Y, Z]`` → ``[B, C, X, Y, Z]``."""
+        if x.dim() != 5 or x.shape[1] != self.num_features:
+            raise ValueError(f"expected x [B,{self.num_features},X,Y,Z], got {tuple(x.shape)}")
+        if cond.dim() != 5 or cond.shape[0] != x.shape[0] or cond.shape[2:] != x.shape[2:]:
+            raise ValueError(f"expected cond [{x.shape[0]},Cc,{','.join(map(str, x.shape[2:]))}], got "
+                             f"{tuple(cond.shape)}")
+        gamma, beta = self.net(cond.to(x.dtype)).chunk(2, dim=1)
+        return self.norm(x) * (1 + gamma) + beta

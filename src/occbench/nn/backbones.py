@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -15,6 +16,53 @@ _STAGE_CHANNELS = {18: [64, 128, 256, 512], 34: [64, 128, 256, 512], 50: [256, 5
                    101: [256, 512, 1024, 2048]}
 _IMAGENET_MEAN = (0.485, 0.456, 0.406)
 _IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+_BN = r"(?P<p>weight|bias|running_mean|running_var)$"
+# detectron2 ResNet key → torchvision ResNet key (MaskDINO's detectron2 release). Stages ``res2``..``res5`` are
+# ``layer1``..``layer4`` (``DETECTRON2_STAGES``); FrozenBatchNorm ``norm`` holds weight, bias and running statistics;
+# ``shortcut`` is torchvision's ``downsample`` (conv, then norm). MaskDINO R50 keeps the stride in the 3×3 conv
+# (``STRIDE_IN_1X1: False``), as torchvision does.
+DETECTRON2_RESNET_KEYS: tuple[tuple[str, str], ...] = (
+    (r"backbone\.stem\.conv1\.weight$", "conv1.weight"),
+    (r"backbone\.stem\.conv1\.norm\." + _BN, "bn1.{p}"),
+    (r"backbone\.(?P<stage>res[2-5])\.(?P<block>\d+)\.conv(?P<k>[1-3])\.weight$", "{stage}.{block}.conv{k}.weight"),
+    (r"backbone\.(?P<stage>res[2-5])\.(?P<block>\d+)\.conv(?P<k>[1-3])\.norm\." + _BN, "{stage}.{block}.bn{k}.{p}"),
+    (r"backbone\.(?P<stage>res[2-5])\.(?P<block>\d+)\.shortcut\.weight$", "{stage}.{block}.downsample.0.weight"),
+    (r"backbone\.(?P<stage>res[2-5])\.(?P<block>\d+)\.shortcut\.norm\." + _BN, "{stage}.{block}.downsample.1.{p}"),
+)
+DETECTRON2_STAGES = {"res2": "layer1", "res3": "layer2", "res4": "layer3", "res5": "layer4"}
+# mmdet ResNet key → torchvision key (the MaskDINO port the VisHall3D code loads): the same names under ``backbone.``.
+MMDET_RESNET_KEYS: tuple[tuple[str, str], ...] = (
+    (r"backbone\.(?P<name>(conv1|bn1|layer[1-4]\.\d+\.(conv[1-3]|bn[1-3]|downsample\.[01]))\."
+     r"(weight|bias|running_mean|running_var|num_batches_tracked))$", "{name}"),
+)
+
+
+def remap_keys(state: Mapping[str, torch.Tensor], rules: Sequence[tuple[str, str]],
+               renames: Mapping[str, Mapping[str, str]] | None = None) -> tuple[dict[str, torch.Tensor], set[str]]:
+    """Rename the keys of ``state`` through a table of ``(regular expression, template)`` rules.
+
+    A key matching a rule's expression (``re.match``, so anchored at the start) becomes its template filled
+    with the named groups; ``renames[group]`` maps a group's value first (``{"stage": {"res2": "layer1"}}``).
+    The first matching rule wins; keys no rule matches are left out.
+
+    Returns:
+        ``(renamed state, the original keys that matched)``.
+    """
+    compiled = [(re.compile(pattern), template) for pattern, template in rules]
+    renames = renames or {}
+    out: dict[str, torch.Tensor] = {}
+    matched: set[str] = set()
+    for key, value in state.items():
+        for pattern, template in compiled:
+            found = pattern.match(key)
+            if found:
+                fields = {k: renames.get(k, {}).get(v, v) for k, v in found.groupdict().items()}
+                out[template.format(**fields)] = value
+                matched.add(key)
+                break
+    return out, matched
 
 
 def _describe(keys: Sequence[str], limit: int = 10) -> str:
@@ -87,7 +135,10 @@ class ResNetBackbone(nn.Module):
         obj = load_checkpoint(path, "weights", "a ResNet state dict or a checkpoint holding one")
         if not isinstance(obj, Mapping):
             raise ValueError(f"{path}: expected a state dict or a checkpoint dict, got {type(obj).__name__}")
-        state = obj["state_dict"] if isinstance(obj.get("state_dict"), Mapping) else obj
+        self.load_state(obj["state_dict"] if isinstance(obj.get("state_dict"), Mapping) else obj, path, prefix)
+
+    def load_state(self, state: Mapping[str, torch.Tensor], path: str | Path, prefix: str | None = None) -> None:
+        """Load a torchvision-named state dict read from ``path`` (named in errors); see :meth:`load_weights`."""
         if prefix is not None:
             state = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
             if not state:

@@ -318,3 +318,178 @@ class DeformableEncoder3D(nn.Module):
         for layer in self.layers:
             src = layer(src, pos, ref, size, self.chunk_size)
         return src.transpose(1, 2).reshape(batch, c, *size)
+
+
+class FrustumDeformAttn(nn.Module):
+    """3-D deformable cross-attention from voxel queries into the depth-weighted image frustum (DFA3D-style).
+
+    The value of head ``m`` is the frustum volume ``V_m[c, d, y, x] = value_proj(F)[m, c, y, x] · Dp[d, y, x]``
+    (image features lifted along the depth bins by their depth probability: Lift-Splat's frustum before it
+    is splatted into voxels). Each query has a normalised reference point ``(u/W, v/H, d/d_max)`` (the
+    ``align_corners=False`` convention, so bin ``k`` of ``D`` is at ``(k + 0.5)/D``), predicts per head ``P``
+    offsets in feature pixels and depth bins and a softmax over them, and reads ``V_m`` trilinearly there
+    (``F.grid_sample`` on 5-D input, zero outside). That equals DFA3D's kernel, which weighs the bilinear
+    image samples by the linearly interpolated depth score (``luang321/vishall3d``
+    ``models/modules/transformer.py`` L24-176 on ``models/modules/dfa.py`` L266-293). As there, there is no
+    output projection; the sampling offsets follow Deformable-DETR (image plane) and the code (depth:
+    ``(cos θ_m + sin θ_m)/2 · p`` bins).
+
+    Args:
+        embed_dim: channels ``C`` of queries and image features (divisible by ``num_heads``).
+        num_heads: heads ``M``.
+        num_points: sampling points per head ``P``.
+    """
+
+    def __init__(self, embed_dim: int, num_heads: int = 4, num_points: int = 8) -> None:
+        super().__init__()
+        if embed_dim % num_heads != 0:
+            raise ValueError(f"embed_dim {embed_dim} is not divisible by num_heads {num_heads}")
+        self.embed_dim, self.num_heads, self.num_points = embed_dim, num_heads, num_points
+        self.sampling_offsets = nn.Linear(embed_dim, num_heads * num_points * 2)
+        self.depth_offsets = nn.Linear(embed_dim, num_heads * num_points)
+        self.attention_weights = nn.Linear(embed_dim, num_heads * num_points)
+        self.value_proj = nn.Linear(embed_dim, embed_dim)
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        nn.init.zeros_(self.sampling_offsets.weight)
+        ring = _direction_init(self.num_heads, 2)[:, None, :]
+        scale = torch.arange(1, self.num_points + 1, dtype=torch.float32)[None, :, None]
+        theta = torch.arange(self.num_heads, dtype=torch.float32) * (2 * math.pi / self.num_heads)
+        with torch.no_grad():
+            self.sampling_offsets.bias.copy_((ring * scale).reshape(-1))
+            self.depth_offsets.bias.copy_((((theta.cos() + theta.sin()) / 2)[:, None] * scale[0, :, 0]).reshape(-1))
+        nn.init.zeros_(self.depth_offsets.weight)
+        nn.init.zeros_(self.attention_weights.weight)
+        nn.init.zeros_(self.attention_weights.bias)
+        nn.init.xavier_uniform_(self.value_proj.weight)
+        nn.init.zeros_(self.value_proj.bias)
+
+    def frustum(self, value: torch.Tensor, depth_prob: torch.Tensor) -> torch.Tensor:
+        """``value`` ``[C, h, w]`` and ``depth_prob`` ``[D, h, w]`` of one sample → ``[M, C/M, D, h, w]``."""
+        c, h, w = value.shape
+        v = self.value_proj(value.flatten(1).transpose(0, 1)).transpose(0, 1)
+        v = v.reshape(self.num_heads, c // self.num_heads, 1, h, w)
+        return v * depth_prob[None, None]
+
+    def forward(self, query: torch.Tensor, reference_points: torch.Tensor, frustum: torch.Tensor,
+                chunk_size: int | None = None) -> torch.Tensor:
+        """Attend from the queries of one sample to its frustum volume.
+
+        Args:
+            query: ``[N, C]``.
+            reference_points: ``[N, 3]`` normalised ``(u, v, d)`` in ``[0, 1]``.
+            frustum: ``[M, C/M, D, h, w]`` from :meth:`frustum`.
+            chunk_size: queries per sampling chunk (``None`` = all at once).
+
+        Returns:
+            ``[N, C]``.
+        """
+        c, m, p = self.embed_dim, self.num_heads, self.num_points
+        if query.dim() != 2 or query.shape[1] != c:
+            raise ValueError(f"expected query [N,{c}], got {tuple(query.shape)}")
+        n = query.shape[0]
+        if reference_points.shape != (n, 3):
+            raise ValueError(f"expected reference_points [{n},3], got {tuple(reference_points.shape)}")
+        if frustum.dim() != 5 or frustum.shape[:2] != (m, c // m):
+            raise ValueError(f"expected frustum [{m},{c // m},D,h,w], got {tuple(frustum.shape)}")
+        bins, h, w = frustum.shape[2:]
+        # Offsets are in feature pixels (u, v) and depth bins (d).
+        normaliser = torch.tensor([w, h, bins], dtype=query.dtype, device=query.device)
+        step = n if chunk_size is None else chunk_size
+        outs = []
+        for start in range(0, n, step):
+            q = query[start:start + step]
+            k = q.shape[0]
+            offsets = torch.cat([self.sampling_offsets(q).view(k, m, p, 2),
+                                 self.depth_offsets(q).view(k, m, p, 1)], dim=-1)
+            weights = self.attention_weights(q).view(k, m, p).softmax(-1)
+            loc = reference_points[start:start + step, None, None, :] + offsets / normaliser
+            # grid_sample reads a [M, Cd, D, h, w] input with grid (x→w, y→h, z→D) = (u, v, d).
+            grid = (2 * loc - 1).transpose(0, 1).reshape(m, 1, k, p, 3)
+            sampled = F.grid_sample(frustum, grid.to(frustum.dtype), mode="bilinear", padding_mode="zeros",
+                                    align_corners=False)  # [M, Cd, 1, k, p]
+            out = (sampled[:, :, 0] * weights.permute(1, 0, 2)[:, None]).sum(-1)  # [M, Cd, k]
+            outs.append(out.reshape(c, k).transpose(0, 1))
+        return torch.cat(outs, dim=0)
+
+
+class _FrustumLayer(nn.Module):
+    """Post-norm frustum cross-attention + FFN (the code's ``DeformableTransformerEncoderLayer``)."""
+
+    def __init__(self, embed_dim: int, num_heads: int, num_points: int, ffn_dim: int, dropout: float) -> None:
+        super().__init__()
+        self.attn = FrustumDeformAttn(embed_dim, num_heads, num_points)
+        self.norm1 = nn.LayerNorm(embed_dim)
+        self.ffn = nn.Sequential(nn.Linear(embed_dim, ffn_dim), nn.ReLU(inplace=True), nn.Dropout(dropout),
+                                 nn.Linear(ffn_dim, embed_dim))
+        self.norm2 = nn.LayerNorm(embed_dim)
+        self.dropout = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor, ref: torch.Tensor, value: torch.Tensor, depth_prob: torch.Tensor,
+                chunk_size: int | None) -> torch.Tensor:
+        frustum = self.attn.frustum(value, depth_prob)
+        x = self.norm1(x + self.dropout(self.attn(x, ref, frustum, chunk_size)))
+        return self.norm2(x + self.dropout(self.ffn(x)))
+
+
+class FrustumDeformableEncoder(nn.Module):
+    """Refine the in-view voxels of a volume by frustum cross-attention into image features (VisHall3D code).
+
+    Every voxel that projects into the image is a query (its volume feature, no positional encoding) at its
+    projected ``(u, v, d)``; ``num_layers`` post-norm layers ``x = LN(x + Attn(x))``, ``x = LN(x + FFN(x))``
+    update the queries; the result is written back and the input is added to the whole volume, as the
+    code's encoder does (``models/modules/transformer.py`` L223-252: out-of-view voxels come out doubled).
+
+    Args:
+        embed_dim: channels ``C`` of the volume and the image features.
+        num_layers: layers.
+        num_heads: heads (the code: 4).
+        num_points: sampling points per head (the code: 8).
+        ffn_dim: FFN hidden width (the code: ``2·C``).
+        dropout: dropout in attention output and FFN.
+        chunk_size: queries per sampling chunk (``None`` = all at once).
+    """
+
+    def __init__(self, embed_dim: int, num_layers: int, num_heads: int = 4, num_points: int = 8,
+                 ffn_dim: int = 512, dropout: float = 0.0, chunk_size: int | None = None) -> None:
+        super().__init__()
+        self.embed_dim, self.chunk_size = embed_dim, chunk_size
+        self.layers = nn.ModuleList(_FrustumLayer(embed_dim, num_heads, num_points, ffn_dim, dropout)
+                                    for _ in range(num_layers))
+
+    def forward(self, volume: torch.Tensor, value: torch.Tensor, depth_prob: torch.Tensor,
+                reference_points: torch.Tensor, in_view: torch.Tensor) -> torch.Tensor:
+        """Refine.
+
+        Args:
+            volume: ``[B, C, X, Y, Z]``.
+            value: ``[B, C, h, w]`` image (context) features.
+            depth_prob: ``[B, D, h, w]`` depth distribution of every feature pixel.
+            reference_points: ``[B, X·Y·Z, 3]`` normalised ``(u, v, d)`` of every voxel centre (row-major).
+            in_view: ``[B, X·Y·Z]`` bool, the voxels that are queries.
+
+        Returns:
+            ``[B, C, X, Y, Z]``.
+        """
+        c = self.embed_dim
+        if volume.dim() != 5 or volume.shape[1] != c:
+            raise ValueError(f"expected volume [B,{c},X,Y,Z], got {tuple(volume.shape)}")
+        b, num = volume.shape[0], volume[0, 0].numel()
+        if value.dim() != 4 or value.shape[:2] != (b, c) or depth_prob.dim() != 4 or \
+                depth_prob.shape[0] != b or depth_prob.shape[2:] != value.shape[2:]:
+            raise ValueError(f"expected value [{b},{c},h,w] and depth_prob [{b},D,h,w], got {tuple(value.shape)}, "
+                             f"{tuple(depth_prob.shape)}")
+        if reference_points.shape != (b, num, 3) or in_view.shape != (b, num):
+            raise ValueError(f"expected reference_points [{b},{num},3] and in_view [{b},{num}], got "
+                             f"{tuple(reference_points.shape)}, {tuple(in_view.shape)}")
+        flat = volume.flatten(2).transpose(1, 2)  # [B, N, C]
+        refined = []
+        for i in range(b):
+            keep = in_view[i]
+            x, ref = flat[i, keep], reference_points[i, keep]
+            for layer in self.layers:
+                x = layer(x, ref, value[i], depth_prob[i], self.chunk_size)
+            refined.append(flat[i].masked_scatter(keep[:, None], x))
+        out = torch.stack(refined) + flat
+        return out.transpose(1, 2).reshape(volume.shape)

@@ -1,4 +1,5 @@
-"""Multi-scale necks: FPN and a light MaskDINO-style deformable-attention pixel decoder."""
+"""Multi-scale necks: FPN, a light deformable-attention encoder over FPN levels, and MaskDINO's pixel decoder
+(with the key tables that load MaskDINO checkpoints into it)."""
 
 from __future__ import annotations
 
@@ -86,12 +87,13 @@ class DeformableEncoder(nn.Module):
         num_points: sampling points per head and level.
         ffn_dim: FFN hidden width.
         dropout: dropout in attention output and FFN.
+        pos_offset: cell offset of the sine encoding (see ``sine_positional_encoding_2d``; MaskDINO: 1).
     """
 
     def __init__(self, channels: int, num_levels: int, num_layers: int, num_heads: int = 8,
-                 num_points: int = 4, ffn_dim: int = 1024, dropout: float = 0.0) -> None:
+                 num_points: int = 4, ffn_dim: int = 1024, dropout: float = 0.0, pos_offset: float = 0.5) -> None:
         super().__init__()
-        self.channels, self.num_levels = channels, num_levels
+        self.channels, self.num_levels, self.pos_offset = channels, num_levels, pos_offset
         self.level_embed = nn.Parameter(torch.empty(num_levels, channels))
         nn.init.normal_(self.level_embed)
         self.layers = nn.ModuleList(_Encoder2DLayer(channels, num_levels, num_heads, num_points, ffn_dim,
@@ -111,7 +113,8 @@ class DeformableEncoder(nn.Module):
         sizes = [h * w for h, w in hw]
         starts = torch.tensor([sum(sizes[:i]) for i in range(len(sizes))], dtype=torch.long, device=device)
         src = torch.cat([f.flatten(2).transpose(1, 2) for f in features], dim=1)  # [B, S, C]
-        pos = torch.cat([sine_positional_encoding_2d(h, w, self.channels, device=device, dtype=dtype)
+        pos = torch.cat([sine_positional_encoding_2d(h, w, self.channels, device=device, dtype=dtype,
+                                                     offset=self.pos_offset)
                          .flatten(1).transpose(0, 1) + self.level_embed[lvl]
                          for lvl, (h, w) in enumerate(hw)], dim=0)[None]  # [1, S, C]
         centres = []
@@ -125,3 +128,89 @@ class DeformableEncoder(nn.Module):
             src = layer(src, pos, ref, shapes, starts)
         return [lvl.transpose(1, 2).reshape(batch, self.channels, h, w)
                 for lvl, (h, w) in zip(src.split(sizes, dim=1), hw, strict=True)]
+
+
+class MaskDINOPixelDecoder(nn.Module):
+    """MaskDINO's pixel decoder as the VisHall3D code uses it (``MaskDINOEncoder``, R50 panoptic config).
+
+    C3, C4, C5 are projected to ``channels`` (1×1 conv + GroupNorm(32)) and a fourth level of stride 64 is
+    made from C5 (3×3 stride-2 conv + GroupNorm); ``num_layers`` multi-scale deformable self-attention layers
+    (:class:`DeformableEncoder`, sine encoding with MaskDINO's normalisation) run over the four levels in
+    MaskDINO's order (strides 8, 16, 32, 64). As the VisHall3D code (``luang321/vishall3d``
+    ``models/modules/mmdet_wrapper.py`` L151-158) the output is the raw backbone C2 and the encoded
+    strides 8, 16, 32; MaskDINO's mask branch (``adapter_1``, ``layer_1``, ``mask_features``), whose output
+    the code drops, is not built.
+
+    Args:
+        in_channels: channels of C2..C5.
+        channels: width ``d`` (divisible by 32 for GroupNorm(32)).
+        num_layers: encoder layers (MaskDINO: 6).
+        num_heads, num_points, ffn_dim: attention heads, points per head and level, FFN width (MaskDINO:
+            8, 4, 2048).
+    """
+
+    def __init__(self, in_channels: list[int], channels: int = 256, num_layers: int = 6, num_heads: int = 8,
+                 num_points: int = 4, ffn_dim: int = 2048) -> None:
+        super().__init__()
+        if len(in_channels) != 4:
+            raise ValueError(f"MaskDINOPixelDecoder needs the four ResNet stages C2..C5, got {len(in_channels)}")
+        if channels % 32:
+            raise ValueError(f"channels must be divisible by 32 (GroupNorm(32)), got {channels}")
+        self.in_channels, self.channels = list(in_channels), channels
+        self.out_channels = [in_channels[0], channels, channels, channels]
+        projections = [nn.Sequential(nn.Conv2d(c, channels, 1), nn.GroupNorm(32, channels)) for c in in_channels[1:]]
+        projections.append(nn.Sequential(nn.Conv2d(in_channels[-1], channels, 3, stride=2, padding=1),
+                                         nn.GroupNorm(32, channels)))
+        self.input_proj = nn.ModuleList(projections)
+        for proj in self.input_proj:
+            nn.init.xavier_uniform_(proj[0].weight)
+            nn.init.zeros_(proj[0].bias)
+        self.transformer = DeformableEncoder(channels, 4, num_layers, num_heads=num_heads, num_points=num_points,
+                                             ffn_dim=ffn_dim, pos_offset=1.0)
+
+    def forward(self, features: list[torch.Tensor]) -> list[torch.Tensor]:
+        """C2..C5 ``[B, C_i, H_i, W_i]`` → ``[C2, P3, P4, P5]`` (``P`` with ``channels`` channels)."""
+        if len(features) != 4:
+            raise ValueError(f"expected the four levels C2..C5, got {len(features)}")
+        levels = [proj(f) for proj, f in zip(self.input_proj[:3], features[1:], strict=True)]
+        levels.append(self.input_proj[3](features[-1]))
+        return [features[0], *self.transformer(levels)[:3]]
+
+
+_ATTN = r"(?P<part>sampling_offsets|attention_weights|value_proj|output_proj)\.(?P<p>weight|bias)$"
+# MaskDINO checkpoint key → MaskDINOPixelDecoder key, for the detectron2 release (IDEA-Research/MaskDINO,
+# maskdino/modeling/pixel_decoder/maskdino_encoder.py: ``sem_seg_head.pixel_decoder``) and the mmdet port the
+# VisHall3D code loads (its maskdino/models/maskdino_encoder_layers.py: ``panoptic_head.pixel_decoder``, mmcv
+# FFN ``layers.0.0`` / ``layers.1`` and ``norms.0`` / ``norms.1``).
+MASKDINO_DECODER_KEYS: tuple[tuple[str, str], ...] = (
+    (r"sem_seg_head\.pixel_decoder\.input_proj\.(?P<level>[0-3])\.(?P<op>[01])\.(?P<p>weight|bias)$",
+     "input_proj.{level}.{op}.{p}"),
+    (r"sem_seg_head\.pixel_decoder\.transformer\.level_embed$", "transformer.level_embed"),
+    (r"sem_seg_head\.pixel_decoder\.transformer\.encoder\.layers\.(?P<layer>\d+)\.self_attn\." + _ATTN,
+     "transformer.layers.{layer}.attn.{part}.{p}"),
+    (r"sem_seg_head\.pixel_decoder\.transformer\.encoder\.layers\.(?P<layer>\d+)\.norm(?P<n>[12])\.(?P<p>weight|bias)$",
+     "transformer.layers.{layer}.norm{n}.{p}"),
+    (r"sem_seg_head\.pixel_decoder\.transformer\.encoder\.layers\.(?P<layer>\d+)\.linear1\.(?P<p>weight|bias)$",
+     "transformer.layers.{layer}.ffn.0.{p}"),
+    (r"sem_seg_head\.pixel_decoder\.transformer\.encoder\.layers\.(?P<layer>\d+)\.linear2\.(?P<p>weight|bias)$",
+     "transformer.layers.{layer}.ffn.3.{p}"),
+    (r"panoptic_head\.pixel_decoder\.input_proj\.(?P<level>[0-3])\.(?P<op>[01])\.(?P<p>weight|bias)$",
+     "input_proj.{level}.{op}.{p}"),
+    (r"panoptic_head\.pixel_decoder\.transformer\.level_embed$", "transformer.level_embed"),
+    (r"panoptic_head\.pixel_decoder\.transformer\.encoder\.layers\.(?P<layer>\d+)\.self_attn\." + _ATTN,
+     "transformer.layers.{layer}.attn.{part}.{p}"),
+    (r"panoptic_head\.pixel_decoder\.transformer\.encoder\.layers\.(?P<layer>\d+)\.norms\.0\.(?P<p>weight|bias)$",
+     "transformer.layers.{layer}.norm1.{p}"),
+    (r"panoptic_head\.pixel_decoder\.transformer\.encoder\.layers\.(?P<layer>\d+)\.norms\.1\.(?P<p>weight|bias)$",
+     "transformer.layers.{layer}.norm2.{p}"),
+    (r"panoptic_head\.pixel_decoder\.transformer\.encoder\.layers\.(?P<layer>\d+)\.ffn\.layers\.0\.0\.(?P<p>weight|bias)$",
+     "transformer.layers.{layer}.ffn.0.{p}"),
+    (r"panoptic_head\.pixel_decoder\.transformer\.encoder\.layers\.(?P<layer>\d+)\.ffn\.layers\.1\.(?P<p>weight|bias)$",
+     "transformer.layers.{layer}.ffn.3.{p}"),
+)
+# Parts of a MaskDINO checkpoint the VisHall3D code does not use: the mask branch, the transformer decoder,
+# the loss buffers and the pixel normalisation.
+MASKDINO_UNUSED_KEYS: tuple[str, ...] = (
+    r"(sem_seg_head|panoptic_head)\.pixel_decoder\.(mask_features|adapter_\d+|layer_\d+)\.",
+    r"(sem_seg_head|panoptic_head)\.predictor\.", r"(panoptic_head\.)?criterion\.", r"pixel_(mean|std)$",
+    r"data_preprocessor\.")

@@ -1,4 +1,5 @@
-"""OcclusionMAE's structured spatial noise: local horizontal shifts of a label volume, never vertical."""
+"""OcclusionMAE's spatial noise of a label volume, never vertical: structured local shifts (the paper) or
+per-voxel jitter (the public code)."""
 
 from __future__ import annotations
 
@@ -101,3 +102,35 @@ def structured_noise(labels: torch.Tensor, max_shift: int, level: torch.Tensor |
         src = src.view(batch, other, heights, length).expand(batch, other, size_z, length)
         out = moved.gather(-1, src).movedim(-1, axis + 1)
     return out.contiguous(), level.float()
+
+
+def jitter_noise(labels: torch.Tensor, max_shift: float, axis: int = 0,
+                 generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-voxel jitter along one horizontal axis, as the VisHall3D code (``models/modules/Hmae.py`` L124-148).
+
+    Every voxel draws its own displacement ``δ ~ U(−max_shift, max_shift)`` and takes the label found at
+    ``floor(clamp(i + δ, 0, n − 1))`` along ``axis``; unlike :func:`structured_noise` this is no bijection
+    (labels can be duplicated or lost) and neighbours move independently. Heights never mix.
+
+    Args:
+        labels: ``[B, X, Y, Z]`` integer volume.
+        max_shift: largest displacement in voxels (the code's ``max_v`` = 3).
+        axis: 0 (X, the depth direction, the code's choice) or 1 (Y).
+        generator: random generator for reproducibility.
+
+    Returns:
+        ``(noised [B, X, Y, Z], displacement [B, X, Y, Z] float)`` with the displacement in voxels.
+    """
+    if labels.dim() != 4:
+        raise ValueError(f"expected labels [B,X,Y,Z], got {tuple(labels.shape)}")
+    if max_shift < 0:
+        raise ValueError(f"max_shift must be >= 0, got {max_shift}")
+    if axis not in (0, 1):
+        raise ValueError(f"axis must be horizontal (0 or 1), got {axis}")
+    length = labels.shape[axis + 1]
+    displacement = (torch.rand(labels.shape, generator=generator, device=labels.device) * 2 - 1) * max_shift
+    shape = [1, 1, 1, 1]
+    shape[axis + 1] = length
+    pos = torch.arange(length, device=labels.device, dtype=displacement.dtype).view(shape)
+    src = (pos + displacement).clamp(0, length - 1).long()
+    return labels.gather(axis + 1, src), displacement
