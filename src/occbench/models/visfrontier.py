@@ -1,27 +1,52 @@
-"""VisFrontierNet: VisHall3D's visible-region reconstruction (seed 000 §3, DESIGN.md §5 steps 1–6)."""
+"""VisFrontierNet: VisHall3D's visible-region reconstruction (VisHall3D §2–§3; docs/vishall3d.md)."""
 
 from __future__ import annotations
 
+import logging
+import re
 from collections.abc import Mapping
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from occbench.geometry.camera import pixel_rays, transform_points
+from occbench.errors import CheckpointError
+from occbench.geometry.camera import in_image, project_points
 from occbench.geometry.grid import GridSpec
-from occbench.geometry.lifting import hard_lift, lift_splat, roi_voxel_features, voxel_udf
+from occbench.geometry.lifting import hard_lift, lift_splat, pixel_hits, roi_voxel_features, voxel_udf
 from occbench.geometry.visibility import VISIBLE, voxel_visibility
 from occbench.losses.depth import bin_centers
 from occbench.models.ssc_head import SSCHead
-from occbench.nn.backbones import ResNetBackbone
-from occbench.nn.blocks import ConvNormAct3d
-from occbench.nn.deform_attn import DeformableEncoder3D
-from occbench.nn.necks import FPN, DeformableEncoder
-from occbench.nn.unet3d import UNet3D
+from occbench.nn.backbones import (
+    DETECTRON2_RESNET_KEYS,
+    DETECTRON2_STAGES,
+    MMDET_RESNET_KEYS,
+    ResNetBackbone,
+    remap_keys,
+)
+from occbench.nn.blocks import ConvNormAct3d, SmallUNet2d
+from occbench.nn.deform_attn import DeformableEncoder3D, FrustumDeformableEncoder
+from occbench.nn.necks import (
+    FPN,
+    MASKDINO_DECODER_KEYS,
+    MASKDINO_UNUSED_KEYS,
+    DeformableEncoder,
+    MaskDINOPixelDecoder,
+)
+from occbench.nn.unet3d import BottleneckUNet3D, UNet3D
+from occbench.utils.checkpoint import load_checkpoint
 
-HARD_LIFTING = ("project", "depth")
+log = logging.getLogger("occbench.models")
+
+HARD_LIFTING = ("depth", "project")
 VOLUME_NETS = ("convs", "unet")
+UNET_BLOCKS = ("double_conv", "bottleneck")
+NECKS = ("fpn", "maskdino")
+DEPTH_NETS = ("convs", "unet")
+REFINE_ATTENTION = ("frustum", "volume")
+ROI_POOLING = ("max", "align")
+_MASKDINO_MARKERS = ("sem_seg_head.", "panoptic_head.", "backbone.stem.", "backbone.res")
 
 
 def space_to_depth_3d(x: torch.Tensor, factor: int) -> torch.Tensor:
@@ -33,6 +58,23 @@ def space_to_depth_3d(x: torch.Tensor, factor: int) -> torch.Tensor:
     return x.permute(0, 1, 3, 5, 7, 2, 4, 6).reshape(b, c * factor**3, nx // factor, ny // factor, nz // factor)
 
 
+def unet3d(in_channels: int, channels: int, num_levels: int, block: str, **kwargs) -> nn.Module:
+    """A 3-D U-Net of ``block`` type: ``double_conv`` (:class:`UNet3D`, ``kwargs`` passed on) or ``bottleneck``
+    (:class:`BottleneckUNet3D`, the VisHall3D code's; it takes ``channel_mults`` only)."""
+    if block not in UNET_BLOCKS:
+        raise ValueError(f"unet block must be one of {UNET_BLOCKS}, got {block!r}")
+    if block == "double_conv":
+        return UNet3D(in_channels, channels, num_levels=num_levels, **kwargs)
+    if kwargs.get("cond"):
+        raise ValueError("the bottleneck U-Net has no noise-level conditioning (unet_cond needs double_conv)")
+    return BottleneckUNet3D(in_channels, channels, num_levels=num_levels, channel_mults=kwargs.get("channel_mults"))
+
+
+def padded_size(size: tuple[int, int], multiple: int) -> tuple[int, int]:
+    """``(H, W)`` rounded up to multiples of ``multiple``."""
+    return tuple(-(-int(s) // multiple) * multiple for s in size)
+
+
 class _ConvBN2d(nn.Sequential):
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int = 3) -> None:
         super().__init__(nn.Conv2d(in_channels, out_channels, kernel_size, padding=kernel_size // 2, bias=False),
@@ -40,133 +82,226 @@ class _ConvBN2d(nn.Sequential):
 
 
 class VisFrontierNet(nn.Module):
-    """Image → visible-frontier volume → full-grid SSC logits.
+    """Image → visible-frontier volume → full-grid SSC logits (docs/vishall3d.md has every choice's source).
 
-    1. ResNet (``backbone``: ``depth``, ``weights``, ``trainable``) + FPN (``neck.channels``), optionally
-       ``neck.deform_layers`` MaskDINO-style deformable encoder layers; the levels are resized to stride
-       ``feat_stride`` and summed into ``F2D``.
-    2. Depth head on ``F2D`` and the input depth ``D`` folded ``feat_stride²`` into channels (as the public
-       code): context features and logits of ``Dp`` over ``depth_bins`` uniform bins on
-       ``[depth_min, depth_max)``.
+    0. The image and ``D`` are zero-padded at the bottom/right to multiples of ``pad_multiple`` (K unchanged;
+       the padding has no depth, so it makes nothing visible).
+    1. ResNet (``backbone``: ``depth``, ``weights``, ``trainable``) and a neck (``neck.type``): ``fpn`` (FPN of
+       ``neck.channels``, optionally ``neck.deform_layers`` deformable encoder layers over its levels) or
+       ``maskdino`` (:class:`MaskDINOPixelDecoder` with ``neck.deform_layers`` layers); the levels are
+       projected, resized to stride ``feat_stride`` and summed into ``F2D``. ``backbone.weights`` may be a
+       torchvision ResNet state dict or a MaskDINO checkpoint (detectron2 or mmdet naming), which fills the
+       ResNet and the MaskDINO pixel decoder (:meth:`load_image_encoder`).
+    2. Depth head on ``F2D`` and ``D`` folded ``feat_stride²`` into channels: context features (``depth_net``:
+       ``convs``, two 3×3 conv blocks, or ``unet``, the code's small 2-D U-Net) and logits of ``Dp`` over
+       ``depth_bins`` uniform bins on ``[depth_min, depth_max)``.
     3. Visibility of every full-grid voxel centre from ``D`` with margin ``theta_a`` (``visibility`` mode).
-    4. ``udf=True``: UDF volume (β ``udf_beta``, radius ``udf_radius``) at full resolution folded to stride
-       ``stride`` and encoded by 3-D convolutions, plus RoI-aligned ``F2D`` per coarse voxel (summed).
-       ``udf=False`` (ablation baseline) lifts by hard assignment: ``hard_lifting="project"`` gives each
-       voxel the feature of the pixel it projects to; ``"depth"`` (the public code's choice) keeps the RoI
-       features only in voxels hit by a back-projected pixel of ``D``.
-    5. ``refine``: Lift-Splat of the context features weighted by ``Dp`` added to the volume, then
-       ``refine_layers`` 3-D deformable self-attention layers (``refine_heads``, ``refine_points``).
-    6. A volume network (``convs``: three 3×3×3 conv blocks as the public code; ``unet``: a 3-D U-Net, the
-       single-head baseline) and :class:`SSCHead` to the full grid.
+    4. ``udf=True``: UDF volume (β ``udf_beta``, radius ``udf_radius``, optionally the code's relative
+       cut-off) at full resolution folded to stride ``stride`` and encoded by 3-D convolutions, plus per-voxel
+       ``F2D`` pooled over the voxel's projected box (``roi_pooling``: ``max`` RoI pooling or ``align``).
+       ``udf=False`` (ablation baseline) lifts by hard assignment: ``hard_lifting="depth"`` keeps the pooled
+       features of the coarse voxels in which more than ``hard_threshold`` of the full-grid voxels hold a
+       back-projected pixel of ``D`` (the code); ``"project"`` gives each voxel the feature of the pixel its
+       centre projects to, whatever ``D`` says.
+    5. ``refine``: ``refine_attention="frustum"`` — ``refine_layers`` layers of 3-D deformable cross-attention
+       from the in-view voxels into the frustum of context features weighted by ``Dp`` (Lift-Splat's frustum,
+       DFA3D-style, the code); ``"volume"`` — Lift-Splat of the context into the voxels (``splat_reduction``
+       ``sum`` | ``mean``) added to the volume, then 3-D deformable self-attention over the volume.
+    6. A volume network (``convs``: three 3×3×3 conv blocks as the code; ``unet``: a 3-D U-Net of
+       ``unet_block`` blocks, the single-head baseline) and :class:`SSCHead` to the full grid.
 
     Args:
         num_classes: ``C``.
         grid: the full label grid; its shape must be divisible by ``stride``.
-        image_size: ``(H, W)``, divisible by ``feat_stride``.
+        image_size: ``(H, W)`` of the input images; padded to multiples of ``pad_multiple``, which must be
+            a multiple of ``feat_stride``.
         empty_index: empty class (masked classification).
 
-    ``forward`` returns a dict: ``logits [B,C,X,Y,Z]``, ``features [B,channels,X/s,Y/s,Z/s]`` (the visible
-    context), ``depth_logits [B,D,H/f,W/f]``, ``expected_depth [B,H/f,W/f]`` (E[Dp]), ``visibility
-    [B,X,Y,Z]`` uint8 and, with ``udf``, ``udf [B,X,Y,Z]``.
+    ``forward`` returns a dict: ``logits [B,C,X,Y,Z]``, ``features [B,channels,X/s,Y/s,Z/s]`` (after the volume
+    network), ``refined`` (the same shape, before it: ``F_vis``), ``depth_logits [B,D,H'/f,W'/f]``,
+    ``expected_depth [B,H'/f,W'/f]`` (E[Dp]), ``depth [B,H',W']`` (the padded input ``D``), ``visibility
+    [B,X,Y,Z]`` uint8 and, with ``udf``, ``udf [B,X,Y,Z]``; ``H', W'`` is the padded size ``self.image_size``.
     """
 
     def __init__(self, num_classes: int, grid: GridSpec, image_size: tuple[int, int], *, empty_index: int = 0,
-                 stride: int = 4, channels: int = 64, feat_stride: int = 8,
-                 backbone: Mapping | None = None, neck: Mapping | None = None,
+                 stride: int = 4, channels: int = 64, feat_stride: int = 8, pad_multiple: int = 32,
+                 backbone: Mapping | None = None, neck: Mapping | None = None, depth_net: str = "unet",
                  depth_bins: int = 128, depth_min: float = 0.0, depth_max: float = 51.2,
-                 theta_a: float = 3.5, visibility: str = "occlusion_aware",
-                 udf: bool = True, udf_beta: float = 10.0, udf_radius: float = 1.0, hard_lifting: str = "project",
-                 refine: bool = True, refine_layers: int = 3, refine_heads: int = 4, refine_points: int = 4,
-                 refine_ffn: int = 256, volume_net: str = "convs", unet_levels: int = 3) -> None:
+                 theta_a: float = 3.5, visibility: str = "occlusion_aware", udf: bool = True,
+                 udf_beta: float = 10.0, udf_radius: float = 1.0, udf_relative_cutoff: bool = False,
+                 roi_pooling: str = "max", hard_lifting: str = "depth", hard_threshold: float = 0.05,
+                 refine: bool = True, refine_attention: str = "frustum", splat_reduction: str = "sum",
+                 refine_layers: int = 3, refine_heads: int = 4, refine_points: int = 8, refine_ffn: int = 256,
+                 volume_net: str = "convs", unet_levels: int = 3, unet_block: str = "double_conv") -> None:
         super().__init__()
-        if hard_lifting not in HARD_LIFTING:
-            raise ValueError(f"hard_lifting must be one of {HARD_LIFTING}, got {hard_lifting!r}")
-        if volume_net not in VOLUME_NETS:
-            raise ValueError(f"volume_net must be one of {VOLUME_NETS}, got {volume_net!r}")
-        if visibility not in ("occlusion_aware", "oov_only"):
-            raise ValueError(f"visibility must be 'occlusion_aware' or 'oov_only', got {visibility!r}")
-        height, width = image_size
-        if height % feat_stride or width % feat_stride:
-            raise ValueError(f"image size {tuple(image_size)} must be divisible by feat_stride={feat_stride}")
+        for name, value, options in (("hard_lifting", hard_lifting, HARD_LIFTING), ("volume_net", volume_net,
+                                     VOLUME_NETS), ("unet_block", unet_block, UNET_BLOCKS),
+                                     ("depth_net", depth_net, DEPTH_NETS), ("roi_pooling", roi_pooling, ROI_POOLING),
+                                     ("refine_attention", refine_attention, REFINE_ATTENTION),
+                                     ("splat_reduction", splat_reduction, ("sum", "mean")),
+                                     ("visibility", visibility, ("occlusion_aware", "oov_only"))):
+            if value not in options:
+                raise ValueError(f"{name} must be one of {options}, got {value!r}")
+        if pad_multiple < 1 or pad_multiple % feat_stride:
+            raise ValueError(f"pad_multiple={pad_multiple} must be a positive multiple of feat_stride={feat_stride}")
         self.grid = grid
         self.coarse_grid = grid.coarsen(stride)
-        self.image_size = (int(height), int(width))
+        self.input_size = (int(image_size[0]), int(image_size[1]))
+        self.image_size = padded_size(self.input_size, pad_multiple)
         self.num_classes, self.empty_index = num_classes, empty_index
         self.stride, self.channels, self.feat_stride = stride, channels, feat_stride
         self.depth_bins, self.depth_min, self.depth_max = depth_bins, float(depth_min), float(depth_max)
         self.theta_a, self.visibility = float(theta_a), visibility
-        self.udf, self.udf_beta, self.udf_radius, self.hard_lifting = udf, float(udf_beta), float(udf_radius), \
-            hard_lifting
-        self.refine = refine
+        self.udf, self.udf_beta, self.udf_radius = udf, float(udf_beta), float(udf_radius)
+        self.udf_relative_cutoff, self.roi_pooling = bool(udf_relative_cutoff), roi_pooling
+        self.hard_lifting, self.hard_threshold = hard_lifting, float(hard_threshold)
+        self.refine, self.refine_attention, self.splat_reduction = refine, refine_attention, splat_reduction
 
         backbone = dict(backbone or {})
         neck = dict(neck or {})
-        self.backbone = ResNetBackbone(depth=int(backbone.get("depth", 50)), weights=backbone.get("weights"),
+        weights = backbone.get("weights")
+        self.backbone = ResNetBackbone(depth=int(backbone.get("depth", 50)),
+                                       weights=weights if weights in (None, "imagenet") else None,
                                        trainable=bool(backbone.get("trainable", True)))
+        neck_type = neck.get("type", "fpn")
+        if neck_type not in NECKS:
+            raise ValueError(f"neck.type must be one of {NECKS}, got {neck_type!r}")
         neck_channels = int(neck.get("channels", 256))
-        self.fpn = FPN(self.backbone.out_channels, neck_channels)
         deform_layers = int(neck.get("deform_layers", 0))
-        self.pixel_decoder = (DeformableEncoder(neck_channels, len(self.backbone.out_channels), deform_layers,
-                                                num_heads=int(neck.get("heads", 8)),
-                                                num_points=int(neck.get("points", 4)),
-                                                ffn_dim=int(neck.get("ffn_dim", 4 * neck_channels)))
-                              if deform_layers > 0 else None)
-        self.level_proj = nn.ModuleList(_ConvBN2d(neck_channels, channels, 1) for _ in self.backbone.out_channels)
+        heads, points = int(neck.get("heads", 8)), int(neck.get("points", 4))
+        ffn_dim = int(neck.get("ffn_dim", 4 * neck_channels))
+        if neck_type == "maskdino":
+            self.neck = MaskDINOPixelDecoder(self.backbone.out_channels, neck_channels, deform_layers, heads, points,
+                                             ffn_dim)
+            level_channels = self.neck.out_channels
+        else:
+            fpn = FPN(self.backbone.out_channels, neck_channels)
+            self.neck = (nn.Sequential(fpn, DeformableEncoder(neck_channels, len(self.backbone.out_channels),
+                                                              deform_layers, heads, points, ffn_dim))
+                         if deform_layers > 0 else fpn)
+            level_channels = [neck_channels] * len(self.backbone.out_channels)
+        self.level_proj = nn.ModuleList(_ConvBN2d(c, channels, 1) for c in level_channels)
+        if weights not in (None, "imagenet"):
+            self.load_image_encoder(weights)
 
-        self.depth_net = nn.Sequential(_ConvBN2d(channels + feat_stride**2, channels),
-                                       _ConvBN2d(channels, channels))
-        self.depth_logits = nn.Conv2d(channels, depth_bins, 1)
+        depth_in = channels + feat_stride**2
+        self.depth_net = (SmallUNet2d(depth_in, channels) if depth_net == "unet"
+                          else nn.Sequential(_ConvBN2d(depth_in, channels), _ConvBN2d(channels, channels)))
+        # The code's depth head: 1×1 conv → ReLU → 1×1 conv to the bins (vfnet.py L118).
+        self.depth_logits = nn.Sequential(nn.Conv2d(channels, channels, 1), nn.ReLU(inplace=True),
+                                          nn.Conv2d(channels, depth_bins, 1))
         self.register_buffer("bin_centers", bin_centers(self.depth_min, self.depth_max, depth_bins),
                              persistent=False)
 
+        # The code's fc_2d after RoI pooling: three linear layers (vfnet.py L136-137), here as 1×1×1 convs.
         self.roi_proj = nn.Sequential(nn.Conv3d(channels, channels, 1), nn.ReLU(inplace=True),
+                                      nn.Conv3d(channels, channels, 1), nn.ReLU(inplace=True),
                                       nn.Conv3d(channels, channels, 1))
         if udf:
             self.udf_encoder = nn.Sequential(ConvNormAct3d(stride**3, channels, kernel_size=1),
                                              ConvNormAct3d(channels, channels),
                                              nn.Conv3d(channels, channels, 3, padding=1))
-        if refine:
+        if refine and refine_attention == "frustum":
+            self.refiner = FrustumDeformableEncoder(channels, refine_layers, num_heads=refine_heads,
+                                                    num_points=refine_points, ffn_dim=refine_ffn)
+        elif refine:
             self.splat_proj = nn.Conv3d(channels, channels, 1)
             self.refiner = DeformableEncoder3D(channels, refine_layers, num_heads=refine_heads,
                                                num_points=refine_points, ffn_dim=refine_ffn)
         if volume_net == "convs":
             self.volume_net = nn.Sequential(*(ConvNormAct3d(channels, channels) for _ in range(3)))
         else:
-            self.volume_net = UNet3D(channels, channels, num_levels=unet_levels)
+            self.volume_net = unet3d(channels, channels, unet_levels, unet_block)
         self.head = SSCHead(channels, num_classes, stride, empty_index=empty_index)
         self.register_buffer("centers", grid.centers().reshape(1, -1, 3), persistent=False)
+        self.register_buffer("coarse_centers", self.coarse_grid.centers().reshape(1, -1, 3), persistent=False)
 
+    # ------------------------------------------------------------------------------------- weights
+    def load_image_encoder(self, path: str | Path) -> None:
+        """Load ``model.backbone.weights``: a torchvision ResNet state dict (strict), or a MaskDINO checkpoint.
+
+        A MaskDINO checkpoint (keys under ``backbone.`` and ``sem_seg_head.`` in detectron2 naming, or
+        ``panoptic_head.`` in the mmdet port; possibly inside a ``model`` or ``state_dict`` entry) is renamed
+        through ``DETECTRON2_RESNET_KEYS`` / ``MMDET_RESNET_KEYS`` into the ResNet and through
+        ``MASKDINO_DECODER_KEYS`` into the MaskDINO pixel decoder (``neck.type=maskdino``; with the FPN neck
+        the decoder's tensors are left unused). One log line says what was loaded, what stayed at its
+        initialisation (missing) and which keys nothing took (unexpected); the parts the VisHall3D code does
+        not use either (``MASKDINO_UNUSED_KEYS``: transformer decoder, mask branch) are counted as ignored.
+
+        Raises:
+            CheckpointError: unreadable file, no ResNet key in it, a ResNet tensor missing, or any tensor of
+                another shape than the model's.
+        """
+        obj = load_checkpoint(path, "model.backbone.weights",
+                              "a torchvision ResNet state dict or a MaskDINO checkpoint (detectron2 or mmdet)")
+        if not isinstance(obj, Mapping):
+            raise CheckpointError(f"model.backbone.weights={path}: expected a state dict, got {type(obj).__name__}")
+        state = next((obj[k] for k in ("model", "state_dict") if isinstance(obj.get(k), Mapping)), obj)
+        if not any(str(k).startswith(_MASKDINO_MARKERS) for k in state):
+            self.backbone.load_state(state, path)
+            log.info("model.backbone.weights=%s: loaded the ResNet (%d tensors, torchvision naming)", path,
+                     len(state))
+            return
+        resnet, taken = remap_keys(state, DETECTRON2_RESNET_KEYS + MMDET_RESNET_KEYS, {"stage": DETECTRON2_STAGES})
+        resnet = {k: v for k, v in resnet.items() if not self.backbone._ignored(k)}
+        decoder: dict[str, torch.Tensor] = {}
+        if isinstance(self.neck, MaskDINOPixelDecoder):
+            decoder, decoder_taken = remap_keys(state, MASKDINO_DECODER_KEYS)
+            taken |= decoder_taken
+        ignored = {k for k in state if k not in taken and any(re.match(p, k) for p in MASKDINO_UNUSED_KEYS)}
+        unexpected = sorted(set(state) - taken - ignored)
+        own_resnet = {k: v for k, v in self.backbone.state_dict().items() if not k.endswith("num_batches_tracked")}
+        own_decoder = self.neck.state_dict() if decoder or isinstance(self.neck, MaskDINOPixelDecoder) else {}
+        if not resnet:
+            raise CheckpointError(f"model.backbone.weights={path}: no ResNet tensor (backbone.stem.* / backbone.res*"
+                                  " in detectron2 naming, backbone.conv1 / backbone.layer* in mmdet naming)")
+        wrong = [f"{k} {tuple(v.shape)} vs {tuple(own[k].shape)}" for part, own in ((resnet, own_resnet),
+                 (decoder, own_decoder)) for k, v in part.items() if k in own and v.shape != own[k].shape]
+        missing_resnet = sorted(set(own_resnet) - set(resnet))
+        if wrong or missing_resnet:
+            problem = f"wrongly shaped: {', '.join(wrong[:4])}" if wrong else \
+                f"ResNet tensors missing: {', '.join(missing_resnet[:4])}"
+            raise CheckpointError(f"model.backbone.weights={path} does not fit ResNet-{self.backbone.depth} / "
+                                  f"{type(self.neck).__name__}: {problem}")
+        self.backbone.load_state_dict(resnet, strict=False)
+        if decoder:
+            self.neck.load_state_dict(decoder, strict=False)
+        missing = sorted(set(own_decoder) - set(decoder)) if isinstance(self.neck, MaskDINOPixelDecoder) else \
+            ["the neck (neck.type=fpn is not MaskDINO's pixel decoder; its tensors are unexpected)"]
+        more = lambda keys: ", ".join(keys[:3]) + (f" … (+{len(keys) - 3})" if len(keys) > 3 else "")  # noqa: E731
+        log.info("model.backbone.weights=%s (MaskDINO): loaded %d tensors (ResNet %d, pixel decoder %d); missing: %s; "
+                 "unexpected: %s; ignored %d (transformer decoder, mask branch)", path, len(resnet) + len(decoder),
+                 len(resnet), len(decoder), more(missing) or "none", more(unexpected) or "none", len(ignored))
+
+    # ------------------------------------------------------------------------------------- forward
     def image_features(self, img: torch.Tensor) -> torch.Tensor:
-        """``img`` ``[B, 3, H, W]`` in 0..1 → ``F2D`` ``[B, channels, H/f, W/f]``."""
-        levels = self.fpn(self.backbone(img))
-        if self.pixel_decoder is not None:
-            levels = self.pixel_decoder(levels)
+        """``img`` ``[B, 3, H', W']`` in 0..1 → ``F2D`` ``[B, channels, H'/f, W'/f]``."""
+        levels = self.neck(self.backbone(img))
         size = (img.shape[-2] // self.feat_stride, img.shape[-1] // self.feat_stride)
         return sum(F.interpolate(proj(lvl), size=size, mode="bilinear", align_corners=False)
                    for proj, lvl in zip(self.level_proj, levels, strict=True))
 
-    def _depth_hits(self, depth: torch.Tensor, K: torch.Tensor, cam_from_ego: torch.Tensor) -> torch.Tensor:
-        """Coarse voxels containing a back-projected pixel of ``depth`` → ``[B, 1, x, y, z]`` float."""
-        b, height, width = depth.shape
-        rays = pixel_rays(K, height, width).reshape(b, -1, 3)
-        d = depth.reshape(b, -1, 1)
-        points = transform_points(torch.linalg.inv(cam_from_ego), rays * d)
-        grid = self.coarse_grid
-        idx = grid.world_to_index(points)
-        keep = grid.contains(idx) & (d[..., 0] > 0)
-        nx, ny, nz = grid.shape
-        flat = (idx[..., 0] * ny + idx[..., 1]) * nz + idx[..., 2] + torch.arange(b, device=depth.device)[:, None] * \
-            grid.num_voxels
-        hits = depth.new_zeros(b * grid.num_voxels)
-        hits[flat[keep]] = 1.0
-        return hits.view(b, 1, nx, ny, nz)
+    def pad(self, x: torch.Tensor) -> torch.Tensor:
+        """Zero-pad ``[..., H, W]`` at the bottom and right to the model's ``image_size``."""
+        return F.pad(x, (0, self.image_size[1] - x.shape[-1], 0, self.image_size[0] - x.shape[-2]))
+
+    def _frustum_references(self, K: torch.Tensor, cam_from_ego: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Normalised ``(u/W', v/H', (d − d_min)/(d_max − d_min))`` of the coarse voxel centres, clamped to
+        ``[0, 1]`` (as the code's reference points), and whether each projects into the padded image."""
+        b = K.shape[0]
+        uv, z = project_points(self.coarse_centers.expand(b, -1, -1), K, cam_from_ego)
+        height, width = self.image_size
+        scale = torch.tensor([width, height], dtype=uv.dtype, device=uv.device)
+        d = (z - self.depth_min) / (self.depth_max - self.depth_min)
+        ref = torch.cat([uv / scale, d[..., None]], dim=-1).clamp(0, 1)
+        return ref, in_image(uv, z, height, width)
 
     def forward(self, img: torch.Tensor, K: torch.Tensor, cam_from_ego: torch.Tensor, depth: torch.Tensor,
                 mask_invisible: bool = False) -> dict[str, torch.Tensor]:
         """Reconstruct the visible frontier.
 
         Args:
-            img: ``[B, 3, H, W]`` in 0..1.
+            img: ``[B, 3, H, W]`` in 0..1 (``(H, W)`` = the ``image_size`` the model was built for).
             K: ``[B, 3, 3]``.
             cam_from_ego: ``[B, 4, 4]``.
             depth: ``[B, H, W]`` input depth ``D`` (0 = none).
@@ -176,42 +311,50 @@ class VisFrontierNet(nn.Module):
             The dict described in the class docstring.
         """
         b = img.shape[0]
-        if img.dim() != 4 or tuple(img.shape[1:]) != (3, *self.image_size):
-            raise ValueError(f"expected img [B,3,{self.image_size[0]},{self.image_size[1]}], got {tuple(img.shape)}")
-        if K.shape != (b, 3, 3) or cam_from_ego.shape != (b, 4, 4) or depth.shape != (b, *self.image_size):
+        if img.dim() != 4 or tuple(img.shape[1:]) != (3, *self.input_size):
+            raise ValueError(f"expected img [B,3,{self.input_size[0]},{self.input_size[1]}], got {tuple(img.shape)}")
+        if K.shape != (b, 3, 3) or cam_from_ego.shape != (b, 4, 4) or depth.shape != (b, *self.input_size):
             raise ValueError(f"expected K [B,3,3], cam_from_ego [B,4,4], depth [B,H,W], got {tuple(K.shape)}, "
                              f"{tuple(cam_from_ego.shape)}, {tuple(depth.shape)}")
-        K, cam_from_ego, depth = K.float(), cam_from_ego.float(), depth.float()
+        K, cam_from_ego = K.float(), cam_from_ego.float()
+        img, depth = self.pad(img), self.pad(depth.float())
         feat = self.image_features(img)
         folded = F.pixel_unshuffle(depth[:, None] / self.depth_max, self.feat_stride)
         context = self.depth_net(torch.cat([feat, folded], dim=1))
         depth_logits = self.depth_logits(context)
         depth_prob = depth_logits.softmax(1)
-        out = {"depth_logits": depth_logits,
+        out = {"depth_logits": depth_logits, "depth": depth,
                "expected_depth": (depth_prob * self.bin_centers[None, :, None, None]).sum(1)}
 
         points = self.centers.expand(b, -1, -1)
-        visibility = voxel_visibility(points, K, cam_from_ego, depth, self.theta_a, self.visibility)
+        visibility = voxel_visibility(points, K, cam_from_ego, depth, self.theta_a, self.visibility,
+                                      unobserved="out_of_view")
         out["visibility"] = visibility.view(b, *self.grid.shape)
 
         if self.udf or self.hard_lifting == "depth":
             roi = self.roi_proj(roi_voxel_features(feat, self.feat_stride, self.coarse_grid, K, cam_from_ego,
-                                                   self.image_size))
+                                                   self.image_size, output_size=1 if self.roi_pooling == "max" else 2,
+                                                   mode=self.roi_pooling))
         if self.udf:
-            udf = voxel_udf(points, K, cam_from_ego, depth, self.udf_beta, self.udf_radius).view(b, 1,
-                                                                                                 *self.grid.shape)
+            udf = voxel_udf(points, K, cam_from_ego, depth, self.udf_beta, self.udf_radius,
+                            self.udf_relative_cutoff).view(b, 1, *self.grid.shape)
             out["udf"] = udf[:, 0]
             volume = roi + self.udf_encoder(space_to_depth_3d(udf, self.stride))
         elif self.hard_lifting == "project":
             volume = self.roi_proj(hard_lift(feat, self.feat_stride, self.coarse_grid, K, cam_from_ego,
                                              self.image_size))
         else:
-            volume = roi * self._depth_hits(depth, K, cam_from_ego)
+            hits = pixel_hits(depth, K, cam_from_ego, self.grid)[:, None]
+            volume = roi * (F.avg_pool3d(hits, self.stride) > self.hard_threshold).to(roi.dtype)
 
-        if self.refine:
+        if self.refine and self.refine_attention == "frustum":
+            ref, in_view = self._frustum_references(K, cam_from_ego)
+            volume = self.refiner(volume, context, depth_prob, ref, in_view)
+        elif self.refine:
             splat = lift_splat(context, depth_prob, self.bin_centers, K, cam_from_ego, self.feat_stride,
-                               self.coarse_grid)
+                               self.coarse_grid, reduction=self.splat_reduction)
             volume = self.refiner(volume + self.splat_proj(splat))
+        out["refined"] = volume
         features = self.volume_net(volume)
         out["features"] = features
         out["logits"] = self.head(features, out["visibility"] == VISIBLE if mask_invisible else None)

@@ -11,11 +11,14 @@ import torch
 from occbench.errors import OccbenchError
 
 
-def build_optimizer(params: Iterable[torch.nn.Parameter], optim: Mapping, steps_per_epoch: int) -> dict:
+def build_optimizer(params: Iterable[torch.nn.Parameter] | Iterable[Mapping], optim: Mapping,
+                    steps_per_epoch: int) -> dict:
     """AdamW with linear warm-up then a step decay at epoch milestones, as both papers train.
 
     Args:
-        params: trainable parameters.
+        params: trainable parameters, or parameter groups ``{"params": [...], "lr_mult": m}`` whose learning
+            rate is ``m · optim["lr"]`` (e.g. the VisHall3D code's image backbone at lr/10); parameters that do
+            not require gradients are left out, and so are groups left empty.
         optim: ``lr``, ``weight_decay``, ``warmup_iters`` (0 = none), ``milestones`` (epochs) and
             ``gamma`` (decay factor at each milestone).
         steps_per_epoch: optimiser steps per epoch, to place the milestones on a per-step schedule.
@@ -23,10 +26,17 @@ def build_optimizer(params: Iterable[torch.nn.Parameter], optim: Mapping, steps_
     Returns:
         What ``LightningModule.configure_optimizers`` returns, with a per-step scheduler.
     """
-    params = [p for p in params if p.requires_grad]
+    lr = float(optim["lr"])
+    items = list(params)
+    if items and isinstance(items[0], Mapping):
+        groups = [{"params": [p for p in g["params"] if p.requires_grad], "lr": lr * float(g.get("lr_mult", 1.0))}
+                  for g in items]
+        params = [g for g in groups if g["params"]]
+    else:
+        params = [p for p in items if p.requires_grad]
     if not params:
         raise ValueError("no trainable parameters: every module of this stage is frozen")
-    optimizer = torch.optim.AdamW(params, lr=float(optim["lr"]), weight_decay=float(optim["weight_decay"]))
+    optimizer = torch.optim.AdamW(params, lr=lr, weight_decay=float(optim["weight_decay"]))
     warmup = int(optim.get("warmup_iters", 0))
     milestones = [int(m) * max(steps_per_epoch, 1) for m in optim.get("milestones", [])]
     gamma = float(optim.get("gamma", 0.1))

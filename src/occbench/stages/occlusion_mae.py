@@ -1,4 +1,5 @@
-"""Stage 2 of VisHall3D: OcclusionMAE on top of a VisFrontierNet (loaded, frozen or joint, or from scratch)."""
+"""Stage 2 of VisHall3D: OcclusionMAE on top of a VisFrontierNet (loaded, frozen or joint, or from scratch;
+docs/vishall3d.md)."""
 
 from __future__ import annotations
 
@@ -73,11 +74,14 @@ class OcclusionMAEStage(VisFrontierStage):
     Args:
         info: the datamodule's :class:`DatasetInfo`.
         omae: use OcclusionMAE.
-        denoise, max_shift, noise_axes, coherent_columns, fuse, embed_dim, unet_cond: :class:`OcclusionMAE`
-            arguments.
+        denoise, max_shift, noise, noise_at_test, noise_axes, coherent_columns, fuse, embed_dim, unet_cond:
+            :class:`OcclusionMAE` arguments.
+        mae_context: the stage-1 volume OcclusionMAE fuses: ``refined`` — ``F_vis``, the volume after the
+            refinement (the paper's F_vis and the code's ``src``) — or ``features`` — after the volume network.
         mae_channels: OcclusionMAE width (``None``: the stage-1 ``channels``).
         mae_unet_levels: resolutions of its 3-D U-Net.
         mae_channel_mults: the U-Net's width multipliers per level (``None``: 1, 2, 4, ...).
+        mae_unet_block: ``double_conv`` | ``bottleneck`` (the code's dilated bottlenecks).
         joint: train stage 1 together with OcclusionMAE.
         stage1_ckpt: VisFrontierStage checkpoint or ``None``.
         stage1_loss_weight: weight of the stage-1 losses when stage 1 trains.
@@ -87,9 +91,10 @@ class OcclusionMAEStage(VisFrontierStage):
     STAGE = "occlusion_mae"
 
     def __init__(self, info: DatasetInfo, *, omae: bool = True, denoise: bool = True, max_shift: int = 3,
-                 noise_axes: Sequence[int] = (0, 1), coherent_columns: bool = True, fuse: str = "concat",
+                 noise: str = "structured", noise_at_test: bool = False, noise_axes: Sequence[int] = (0, 1),
+                 coherent_columns: bool = True, fuse: str = "concat", mae_context: str = "refined",
                  mae_channels: int | None = None, embed_dim: int = 8, mae_unet_levels: int = 3,
-                 mae_channel_mults: Sequence[int] | None = None,
+                 mae_channel_mults: Sequence[int] | None = None, mae_unet_block: str = "double_conv",
                  unet_cond: bool = False, joint: bool = True, stage1_ckpt: str | None = None,
                  stage1_loss_weight: float = 1.0, **frontier) -> None:
         frontier.pop("visible_only", None)
@@ -98,13 +103,18 @@ class OcclusionMAEStage(VisFrontierStage):
             raise ValueError("joint=false freezes stage 1, which needs stage1_ckpt (a VisFrontierStage checkpoint)")
         if not joint and not omae:
             raise ValueError("joint=false and omae=false leave nothing to train")
-        self.mae = (OcclusionMAE(info.num_classes, self.net.channels, mae_channels or self.net.channels,
-                                 self.net.stride, max_shift=max_shift, denoise=denoise,
-                                 noise_axes=tuple(noise_axes), coherent_columns=coherent_columns, fuse=fuse,
-                                 embed_dim=embed_dim, unet_levels=mae_unet_levels,
-                                 unet_channel_mults=mae_channel_mults, unet_cond=unet_cond,
-                                 empty_index=info.empty_index)
-                    if omae else None)
+        if mae_context not in ("refined", "features"):
+            raise ValueError(f"model.mae_context={mae_context!r}: expected 'refined' or 'features'")
+        try:
+            self.mae = (OcclusionMAE(info.num_classes, self.net.channels, mae_channels or self.net.channels,
+                                     self.net.stride, max_shift=max_shift, denoise=denoise, noise=noise,
+                                     noise_at_test=noise_at_test, noise_axes=tuple(noise_axes),
+                                     coherent_columns=coherent_columns, fuse=fuse, embed_dim=embed_dim,
+                                     unet_levels=mae_unet_levels, unet_channel_mults=mae_channel_mults,
+                                     unet_cond=unet_cond, unet_block=mae_unet_block, empty_index=info.empty_index)
+                        if omae else None)
+        except ValueError as error:
+            raise ValueError(f"model: {error}") from None
         if not joint:
             self.net.requires_grad_(False)
         self._stage1_loaded = False
@@ -131,7 +141,7 @@ class OcclusionMAEStage(VisFrontierStage):
         visible = out["visibility"] == VISIBLE
         labels = out["stage1_logits"].detach().argmax(1)
         labels = torch.where(visible, labels, torch.full_like(labels, self.mae.mask_token))
-        mae = self.mae(labels, out["features"])
+        mae = self.mae(labels, out[self.hparams.mae_context])
         out.update(logits=mae["logits"], noise_level=mae["level"])
         return out
 

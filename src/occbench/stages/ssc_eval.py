@@ -17,11 +17,27 @@ from occbench.viz.images import bev_semantic_map, class_colors, colorize_depth, 
 SPLITS = {"visible": VISIBLE, "occluded": OCCLUDED, "out_of_view": OUT_OF_VIEW}
 
 
+def upsample_voxels(volume: torch.Tensor, shape: Sequence[int]) -> torch.Tensor:
+    """Block-repeat ``[B, x, y, z]`` to ``[B, *shape]`` (integer ratios), as ``occbench.export`` writes predictions."""
+    factors = [int(s) // int(t) for s, t in zip(shape, volume.shape[1:], strict=True)]
+    if any(f < 1 or f * t != s for f, t, s in zip(factors, volume.shape[1:], shape, strict=True)):
+        raise ValueError(f"cannot upsample {tuple(volume.shape[1:])} to {tuple(shape)}: not an integer ratio")
+    for axis, factor in enumerate(factors, start=1):
+        volume = volume.repeat_interleave(factor, dim=axis)
+    return volume
+
+
 class SSCEvaluator(nn.Module):
     """Dataset-level SSC metrics overall and per visibility class, plus the depth error of ``E[Dp]``.
 
     Splits come from the visibility the model computed from the input depth ``D`` (works on real data);
     with ``gt_visibility`` the synthetic ground-truth visibility gives a second set of splits (``gt_<split>``).
+
+    When a batch carries the official full-resolution labels (``full_target``; SemanticKITTI / KITTI-360 at
+    ``data.label_scale > 1``), every metric follows the official protocol: the prediction (and the visibility)
+    is block-upsampled to the full grid — the volume ``occbench.export`` writes — and scored against the full
+    labels, ``.invalid`` voxels ignored, as ``evaluate_completion.py`` does. The score on the coarse training
+    grid is kept as an extra under ``coarse/``.
 
     Args:
         num_classes: ``C``.
@@ -42,12 +58,13 @@ class SSCEvaluator(nn.Module):
         self.overall = metric()
         names = list(SPLITS) + ([f"gt_{s}" for s in SPLITS] if gt_visibility else [])
         self.splits = nn.ModuleDict({name: metric() for name in names})
+        self.coarse = metric()
         self.abs_rel = MeanMetric()
         self.rmse_sq = MeanMetric()
 
     def update(self, pred: torch.Tensor, target: torch.Tensor, visibility: torch.Tensor,
                expected_depth: torch.Tensor | None = None, depth: torch.Tensor | None = None,
-               gt_visibility: torch.Tensor | None = None) -> None:
+               gt_visibility: torch.Tensor | None = None, full_target: torch.Tensor | None = None) -> None:
         """Add a batch.
 
         Args:
@@ -57,9 +74,18 @@ class SSCEvaluator(nn.Module):
             expected_depth: ``[B, h, w]`` E[Dp] (upsampled to ``depth``'s size by nearest neighbour).
             depth: ``[B, H, W]`` reference depth (0 = none).
             gt_visibility: ``[B, X, Y, Z]`` ground-truth visibility, when the evaluator was built for it.
+            full_target: ``[B, fX, fY, fZ]`` official full-resolution labels (255 ignored), an integer multiple
+                of the prediction grid, or ``None``.
         """
         if visibility.shape != target.shape:
             raise ValueError(f"visibility {tuple(visibility.shape)} must match target {tuple(target.shape)}")
+        if full_target is not None:
+            self.coarse.update(pred, target)
+            shape = full_target.shape[1:]
+            pred, target = upsample_voxels(pred, shape), full_target.long()
+            visibility = upsample_voxels(visibility, shape)
+            if gt_visibility is not None:
+                gt_visibility = upsample_voxels(gt_visibility.to(pred.device), shape)
         self.overall.update(pred, target)
         for name, value in SPLITS.items():
             self.splits[name].update(pred, target, visibility == value)
@@ -78,11 +104,15 @@ class SSCEvaluator(nn.Module):
 
     def compute(self) -> dict[str, torch.Tensor]:
         """Scalars: ``iou``, ``miou``, ``precision``, ``recall``, ``<split>/{iou,miou}``, ``class/<name>``,
-        ``depth_abs_rel``, ``depth_rmse`` (the depth keys only after a depth update)."""
+        ``depth_abs_rel``, ``depth_rmse`` (the depth keys only after a depth update) and, after updates with
+        full-resolution labels, ``coarse/{iou,miou,precision,recall}`` on the prediction grid."""
         result = {}
         overall = self.overall.compute()
         for key in ("iou", "miou", "precision", "recall"):
             result[key] = overall[key]
+        if int(self.coarse.confmat.sum()) > 0:
+            coarse = self.coarse.compute()
+            result.update({f"coarse/{key}": coarse[key] for key in ("iou", "miou", "precision", "recall")})
         for i, name in enumerate(self.class_names):
             if i != self.empty_index:
                 result[f"class/{name}"] = overall["iou_per_class"][i]
@@ -99,6 +129,7 @@ class SSCEvaluator(nn.Module):
 
     def reset(self) -> None:
         self.overall.reset()
+        self.coarse.reset()
         for metric in self.splits.values():
             metric.reset()
         self.abs_rel.reset()

@@ -1,4 +1,4 @@
-"""Stage 1 of VisHall3D (VisFrontierNet), or the whole single-stage model of the baseline rows."""
+"""Stage 1 of VisHall3D (VisFrontierNet), or the whole single-stage model of the baseline rows (docs/vishall3d.md)."""
 
 from __future__ import annotations
 
@@ -7,48 +7,59 @@ from collections.abc import Mapping
 import torch
 
 from occbench.data.info import DatasetInfo
-from occbench.geometry.visibility import VISIBLE
+from occbench.geometry.visibility import VISIBLE, voxel_depth_map
 from occbench.losses.depth import depth_distribution_loss
 from occbench.losses.ssc import class_weights, geo_scal_loss, sem_scal_loss, ssc_ce_loss
 from occbench.models.visfrontier import VisFrontierNet
 from occbench.stages.common import EvaluatedStage, build_optimizer, total_loss
 from occbench.stages.ssc_eval import SSCEvaluator, log_ssc_images
 
-DEFAULT_OPTIM = {"lr": 1e-4, "weight_decay": 1e-4, "warmup_iters": 0, "milestones": [20, 25], "gamma": 0.1}
+DEFAULT_OPTIM = {"lr": 1e-4, "weight_decay": 1e-4, "warmup_iters": 0, "milestones": [20, 25], "gamma": 0.1,
+                 "backbone_lr_mult": 0.1}
+DEPTH_TARGETS = ("voxels", "input")
 
 
 class VisFrontierStage(EvaluatedStage):
     """Train and evaluate :class:`~occbench.models.visfrontier.VisFrontierNet` on SSC labels.
 
     Losses: class-weighted CE (``1/ln(f+0.001)``), MonoScene's ``sem_scal`` and ``geo_scal``, and the depth
-    consistency KL between ``Dp`` and ``D`` (``depth_loss_weight``). With ``visible_only`` (stage 1 of a
-    two-stage run) the head is masked and supervised on the visible set only; otherwise the single head
-    predicts and is supervised on the whole grid.
+    consistency KL of ``Dp`` (``depth_loss_weight``) against ``depth_target``: ``voxels`` — the depth of the
+    nearest occupied ground-truth voxel centre in each pixel (the public code; the input ``D`` where a batch has
+    no labels) — or ``input`` — the input depth ``D`` (the paper's sentence). With ``visible_only`` (stage 1 of
+    a two-stage run) the head is masked and supervised on the visible set only; otherwise the single head
+    predicts and is supervised on the whole grid. ``grad_clip`` clips the gradient norm (the code: 10).
 
     Args:
         info: the datamodule's :class:`DatasetInfo` (grid, classes, image size; mono: one camera).
-        backbone, neck, stride, channels, feat_stride, depth_bins, depth_min, depth_max, theta_a, visibility,
-            udf, udf_beta, udf_radius, hard_lifting, refine, refine_layers, refine_heads, refine_points,
-            refine_ffn, volume_net, unet_levels: :class:`VisFrontierNet` arguments.
+        backbone, neck, stride, channels, feat_stride, pad_multiple, depth_net, depth_bins, depth_min,
+            depth_max, theta_a, visibility, udf, udf_beta, udf_radius, udf_relative_cutoff, roi_pooling,
+            hard_lifting, hard_threshold, refine, refine_attention, splat_reduction, refine_layers,
+            refine_heads, refine_points, refine_ffn, volume_net, unet_levels, unet_block:
+            :class:`VisFrontierNet` arguments.
         visible_only: mask the head and the supervision to the visible set.
         ce_weight, sem_scal_weight, geo_scal_weight, depth_loss_weight: loss weights.
+        depth_target: ``voxels`` | ``input``.
         depth_sigma: std (m) of the Gaussian depth target of the KL (``None``: one-hot bins).
-        optim: ``lr``, ``weight_decay``, ``warmup_iters``, ``milestones``, ``gamma`` (see ``build_optimizer``).
+        grad_clip: gradient-norm clipping (``None``: off; a ``trainer.gradient_clip_val`` then still applies).
+        optim: ``lr``, ``weight_decay``, ``warmup_iters``, ``milestones``, ``gamma`` (see ``build_optimizer``)
+            and ``backbone_lr_mult``, the learning-rate factor of the image encoder (ResNet and neck).
         log_images: TensorBoard images of the first validation batch every epoch.
     """
 
     STAGE = "visfrontier"
 
     def __init__(self, info: DatasetInfo, *, backbone: Mapping | None = None, neck: Mapping | None = None,
-                 stride: int = 4, channels: int = 64, feat_stride: int = 8, depth_bins: int = 128,
-                 depth_min: float = 0.0, depth_max: float = 51.2, theta_a: float = 3.5,
-                 visibility: str = "occlusion_aware", udf: bool = True, udf_beta: float = 10.0,
-                 udf_radius: float = 1.0, hard_lifting: str = "project", refine: bool = True,
-                 refine_layers: int = 3, refine_heads: int = 4, refine_points: int = 4, refine_ffn: int = 256,
-                 volume_net: str = "convs", unet_levels: int = 3, visible_only: bool = False,
+                 stride: int = 4, channels: int = 64, feat_stride: int = 8, pad_multiple: int = 32,
+                 depth_net: str = "unet", depth_bins: int = 128, depth_min: float = 0.0, depth_max: float = 51.2,
+                 theta_a: float = 3.5, visibility: str = "occlusion_aware", udf: bool = True, udf_beta: float = 10.0,
+                 udf_radius: float = 1.0, udf_relative_cutoff: bool = False, roi_pooling: str = "max",
+                 hard_lifting: str = "depth", hard_threshold: float = 0.05, refine: bool = True,
+                 refine_attention: str = "frustum", splat_reduction: str = "sum", refine_layers: int = 3,
+                 refine_heads: int = 4, refine_points: int = 8, refine_ffn: int = 256, volume_net: str = "convs",
+                 unet_levels: int = 3, unet_block: str = "double_conv", visible_only: bool = False,
                  ce_weight: float = 1.0, sem_scal_weight: float = 1.0, geo_scal_weight: float = 1.0,
-                 depth_loss_weight: float = 1e-3, depth_sigma: float | None = 0.5, optim: Mapping | None = None,
-                 log_images: bool = True) -> None:
+                 depth_loss_weight: float = 1e-3, depth_target: str = "voxels", depth_sigma: float | None = 0.5,
+                 grad_clip: float | None = 10.0, optim: Mapping | None = None, log_images: bool = True) -> None:
         super().__init__()
         self.save_hyperparameters(ignore=["info"])
         if info.metric != "ssc" or info.empty_index is None:
@@ -60,14 +71,24 @@ class VisFrontierStage(EvaluatedStage):
             raise ValueError(f"model.theta_a={theta_a}: the visibility margin must be >= 0 metres")
         if visibility not in ("occlusion_aware", "oov_only"):
             raise ValueError(f"model.visibility={visibility!r}: expected 'occlusion_aware' or 'oov_only'")
+        if depth_target not in DEPTH_TARGETS:
+            raise ValueError(f"model.depth_target={depth_target!r}: expected one of {DEPTH_TARGETS}")
+        if grad_clip is not None and grad_clip <= 0:
+            raise ValueError(f"model.grad_clip={grad_clip}: expected a positive norm or null")
         self.info = info
-        self.net = VisFrontierNet(
-            info.num_classes, info.grid, tuple(info.image_size), empty_index=info.empty_index, stride=stride,
-            channels=channels, feat_stride=feat_stride, backbone=backbone, neck=neck, depth_bins=depth_bins,
-            depth_min=depth_min, depth_max=depth_max, theta_a=theta_a, visibility=visibility, udf=udf,
-            udf_beta=udf_beta, udf_radius=udf_radius, hard_lifting=hard_lifting, refine=refine,
-            refine_layers=refine_layers, refine_heads=refine_heads, refine_points=refine_points,
-            refine_ffn=refine_ffn, volume_net=volume_net, unet_levels=unet_levels)
+        try:
+            self.net = VisFrontierNet(
+                info.num_classes, info.grid, tuple(info.image_size), empty_index=info.empty_index, stride=stride,
+                channels=channels, feat_stride=feat_stride, pad_multiple=pad_multiple, backbone=backbone,
+                neck=neck, depth_net=depth_net, depth_bins=depth_bins, depth_min=depth_min, depth_max=depth_max,
+                theta_a=theta_a, visibility=visibility, udf=udf, udf_beta=udf_beta, udf_radius=udf_radius,
+                udf_relative_cutoff=udf_relative_cutoff, roi_pooling=roi_pooling, hard_lifting=hard_lifting,
+                hard_threshold=hard_threshold, refine=refine, refine_attention=refine_attention,
+                splat_reduction=splat_reduction, refine_layers=refine_layers, refine_heads=refine_heads,
+                refine_points=refine_points, refine_ffn=refine_ffn, volume_net=volume_net, unet_levels=unet_levels,
+                unet_block=unet_block)
+        except ValueError as error:
+            raise ValueError(f"model: {error}") from None
         # A class absent from the training split (count 0) is never a target, so its weight is never used.
         weight = class_weights(info.class_frequencies.float().clamp(min=1.0))
         self.register_buffer("class_weight", weight, persistent=False)
@@ -106,11 +127,19 @@ class VisFrontierStage(EvaluatedStage):
                                                                              ignore, mask)
         return losses
 
+    def depth_target(self, out: Mapping, batch: Mapping) -> torch.Tensor:
+        """``[B, H', W']`` target of the depth loss on the model's padded image (see the class docstring)."""
+        if self.hparams.depth_target == "voxels" and "voxel_label" in batch:
+            return voxel_depth_map(batch["voxel_label"], self.info.grid, batch["K"][:, 0].float(),
+                                   batch["cam_from_ego"][:, 0].float(), self.net.image_size, self.info.empty_index,
+                                   self.info.ignore_index)
+        return out["depth"]
+
     def depth_loss(self, out: Mapping, batch: Mapping) -> dict[str, torch.Tensor]:
         hp = self.hparams
         if not hp.depth_loss_weight:
             return {}
-        loss = depth_distribution_loss(out["depth_logits"], batch["depth"][:, 0].float(), hp.depth_min,
+        loss = depth_distribution_loss(out["depth_logits"], self.depth_target(out, batch), hp.depth_min,
                                        hp.depth_max, hp.depth_bins, hp.depth_sigma)
         return {"depth": hp.depth_loss_weight * loss}
 
@@ -139,10 +168,10 @@ class VisFrontierStage(EvaluatedStage):
         out = self(batch)
         pred = out["logits"].argmax(1)
         target = batch["voxel_label"]
-        evaluator.update(pred, target, out["visibility"], out["expected_depth"], batch["depth"][:, 0],
-                         batch.get("visibility"))
+        evaluator.update(pred, target, out["visibility"], out["expected_depth"], out["depth"],
+                         batch.get("visibility"), batch.get("voxel_label_full"))
         if batch_idx == 0 and self.hparams.log_images and self.logger is not None:
-            log_ssc_images(self.logger, split, self.global_step, batch["img"][0, 0], batch["depth"][0, 0],
+            log_ssc_images(self.logger, split, self.global_step, self.net.pad(batch["img"][0, 0]), out["depth"][0],
                            out["expected_depth"][0], pred[0], target[0], out["visibility"][0],
                            self.info.class_names, self.hparams.depth_max, self.info.empty_index)
 
@@ -157,7 +186,20 @@ class VisFrontierStage(EvaluatedStage):
         steps = self.trainer.estimated_stepping_batches
         epochs = max(int(self.trainer.max_epochs or 1), 1)
         steps_per_epoch = int(steps) // epochs if steps != float("inf") else 1
-        return build_optimizer(self.parameters(), optim, steps_per_epoch)
+        # The code's two AdamW groups: the image encoder (its MaskDINO ``net_rgb``) at lr/10, the rest at lr.
+        encoder = {id(p) for module in (self.net.backbone, self.net.neck) for p in module.parameters()}
+        groups = [{"params": [p for p in self.parameters() if id(p) not in encoder]},
+                  {"params": [p for p in self.parameters() if id(p) in encoder],
+                   "lr_mult": float(optim["backbone_lr_mult"])}]
+        return build_optimizer(groups, optim, steps_per_epoch)
+
+    def configure_gradient_clipping(self, optimizer: torch.optim.Optimizer, gradient_clip_val: float | None = None,
+                                    gradient_clip_algorithm: str | None = None) -> None:
+        # model.grad_clip (the code clips the norm at 10) unless the trainer asks for its own clipping.
+        if gradient_clip_val is None and self.hparams.grad_clip is not None:
+            gradient_clip_val, gradient_clip_algorithm = self.hparams.grad_clip, "norm"
+        self.clip_gradients(optimizer, gradient_clip_val=gradient_clip_val,
+                            gradient_clip_algorithm=gradient_clip_algorithm)
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         # Lets a later stage refuse a checkpoint of the wrong stage with a clear message.
