@@ -10,7 +10,7 @@ import torch
 from occbench.data.info import DatasetInfo
 
 CONTRACT_KEYS = ("img", "img_prev", "img_next", "K", "cam_from_ego", "prev_from_cur", "next_from_cur", "depth",
-                 "teacher_feat", "lidar_depth", "voxel_label", "camera_mask", "visibility", "meta")
+                 "teacher_feat", "lidar_depth", "voxel_label", "voxel_label_full", "camera_mask", "visibility", "meta")
 REQUIRED_KEYS = ("img", "K", "cam_from_ego", "meta")
 META_KEYS = ("dataset", "sequence", "frame_id", "grid")
 _FLOAT = (torch.float32,)
@@ -100,6 +100,15 @@ def check_sample(sample: Mapping, info: DatasetInfo) -> None:
         if bad.any():
             values = sorted(set(label[bad].unique().tolist()))[:5]
             _fail("voxel_label", f"class ids must be in [0, {info.num_classes}) or {info.ignore_index}, got {values}")
+    if "voxel_label_full" in sample:
+        # The official full-resolution labels of a dataset trained on a coarser grid: an integer multiple of it.
+        full = _tensor(sample, "voxel_label_full", (None, None, None), (torch.uint8,))
+        if any(f % g for f, g in zip(full.shape, grid, strict=True)):
+            _fail("voxel_label_full", f"shape {list(full.shape)} is not a multiple of the label grid {list(grid)}")
+        bad = (full >= info.num_classes) & (full != info.ignore_index)
+        if bad.any():
+            _fail("voxel_label_full", f"class ids must be in [0, {info.num_classes}) or {info.ignore_index}, got "
+                                      f"{sorted(set(full[bad].unique().tolist()))[:5]}")
     if "camera_mask" in sample:
         _tensor(sample, "camera_mask", grid, (torch.bool,))
     if "visibility" in sample:

@@ -377,11 +377,16 @@ class SemanticKITTIReader:
                 sample[f"{key}_from_cur"] = torch.from_numpy(other_from_cur).float()[None]
         if record["labelled"]:
             sample["voxel_label"] = torch.from_numpy(self.labels(sequence, frame).astype(np.int64))
+            if self.label_scale > 1:
+                # The official 256×256×32 labels (uint8, invalid = 255): what validation and test score against.
+                sample["voxel_label_full"] = torch.from_numpy(self.read_labels(sequence, frame))
         sample["meta"] = {"dataset": self.name, "sequence": sequence, "frame_id": frame, "grid": self.grid.to_dict()}
         return sample
 
     def keys(self) -> frozenset[str]:
         keys = {"img", "K", "cam_from_ego", "voxel_label", "meta"}
+        if self.label_scale > 1:
+            keys.add("voxel_label_full")
         if self.depth_root is not None:
             keys.add("depth")
         if self.lidar:
@@ -404,7 +409,8 @@ class SemanticKITTIDataModule(RealDataModule):
         depth_root: precomputed stereo depth root (``<depth_root>/sequences/XX/NNNNNN.npy``) or ``None``.
         lidar: project ``velodyne/NNNNNN.bin`` into ``lidar_depth``.
         temporal_offset: > 0 adds ``img_prev``/``img_next`` at frames ``t ∓ offset`` with their poses.
-        label_scale: 1 for the official 256×256×32 grid, or 2/4/8 for a coarser label grid.
+        label_scale: 1 for the official 256×256×32 grid, or 2/4/8 for a coarser label grid; samples then also
+            carry the official labels as ``voxel_label_full`` (uint8), which the VisHall3D stages score against.
         label_rule: downsampling rule (``sscnet`` | ``majority``, see ``real.downsample_labels``).
         splits, test_on, batch_size, num_workers, cache_dir, validate: see ``RealDataModule``.
     """
