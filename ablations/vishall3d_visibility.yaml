@@ -1,15 +1,20 @@
-# VisHall3D visibility ablation (seed 000 §4, "The visibility split is essential ..."), full model.
-#   oov_only : only out-of-view voxels are invisible; every in-image voxel counts as visible
-#              → model.visibility=oov_only
-#   theta_*  : occlusion-aware split V = {v : d_v < D(x_v, y_v) + θ_a} → model.visibility=occlusion_aware
-#              model.theta_a=<metres>
-# The seed text lost the four θ_a values. The public code (luang321/vishall3d) uses 3.5 m, which fits
-# the best (third) row, so the grid 2.5 / 3.0 / 3.5 / 4.0 m is a reconstruction.
+# VisHall3D visibility ablation (VisHall3D §4, "The visibility split is essential to this second stage"), on the
+# full model; each row compared with the out-of-view-only row (delta_against: reference). Sentence → overrides:
+#   oov_only : "An ablation that treats only OOV voxels as invisible, without explicit occlusion reasoning, obtains
+#              IoU 43.98 and mIoU 15.89" → model.visibility=oov_only (every in-image voxel with depth is visible)
+#   theta_*  : "With the occlusion-aware threshold θ_a, the reported results are IoU 45.87 and mIoU 16.65 at ...,
+#              45.83 / 16.92 at ..., 46.14 / 17.06 at ... and 45.94 / 16.95 at ..." with V = {v : d_v < D(x_v, y_v)
+#              + θ_a} (§1) → model.visibility=occlusion_aware model.theta_a=<metres>
+# The text lost the four θ_a values. The public code (luang321/vishall3d models/modules/vfnet.py L271) uses
+# 3.5 m, and 46.14 / 17.06 is also the full model's row of the component table, so 3.5 m is the third value;
+# the grid 2.5 / 3.0 / 3.5 / 4.0 m around it is a reconstruction. Pixels without depth (D = 0, e.g. the zero
+# padding to 384x1280) make nothing visible in every row, as in the code.
 title: VisHall3D visibility split (SemanticKITTI val)
-source: seed 000_a41ae635285131ff.txt, visibility ablation (§4)
+source: VisHall3D (Lu et al., 2025), visibility ablation (§4)
 paper_data: SemanticKITTI val
 base: vishall3d
 reference_row: oov_only
+delta_against: reference
 metrics:
   iou: test/iou
   miou: test/miou

@@ -1,6 +1,8 @@
 # @package _global_
-# VisHall3D ablation baseline (seed 000 §3): ResNet + neck, hard-assignment lifting, a single 3-D U-Net head
-# supervised on the whole grid. Ablation rows add model.udf=true, then model.refine=true.
+# VisHall3D ablation baseline (VisHall3D §3: "a baseline with ResNet-50, a MaskDINO neck, direct hard
+# assignment lifting, and a single 3D U-Net head"): hard lifting by depth (one voxel per pixel of D, the
+# public code's hard_assign), a single 3-D U-Net head supervised on the whole grid. The component table
+# (ablations/vishall3d_components.yaml) adds the UDF, the refinement, OcclusionMAE and denoising.
 defaults:
   - override /data: synthetic_mono
   - override /model: visfrontier
@@ -10,6 +12,7 @@ monitor: val/miou
 monitor_mode: max
 model:
   udf: false
+  hard_lifting: depth
   refine: false
   volume_net: unet
 trainer:

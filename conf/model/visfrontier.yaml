@@ -1,18 +1,23 @@
-# VisHall3D stage 1, VisFrontierNet (seed 000 §3), or the whole single-stage model of the baseline rows.
-# Knob defaults follow the seed, else the public code luang321/vishall3d. Scale-dependent sizes: scale.vishall3d.
+# VisHall3D stage 1, VisFrontierNet (VisHall3D §3), or the whole single-stage model of the baseline rows.
+# Knob defaults follow the paper's text, else the public code luang321/vishall3d; docs/vishall3d.md gives the
+# source of every choice. Scale-dependent sizes: scale.vishall3d.
 _target_: occbench.stages.visfrontier.VisFrontierStage
 backbone:
   depth: ${scale.vishall3d.backbone_depth}     # 18 | 34 | 50 (paper) | 101
-  weights: ${scale.vishall3d.backbone_weights} # imagenet | null | path to a state dict
+  weights: ${scale.vishall3d.backbone_weights} # imagenet | null | path: torchvision ResNet or MaskDINO checkpoint
   trainable: true
 neck:
-  channels: ${scale.vishall3d.neck_channels}   # FPN width
-  deform_layers: ${scale.vishall3d.neck_deform_layers}  # MaskDINO-style deformable encoder layers (0 = FPN only)
+  type: ${scale.vishall3d.neck_type}           # maskdino (paper: "a MaskDINO neck") | fpn
+  channels: ${scale.vishall3d.neck_channels}
+  deform_layers: ${scale.vishall3d.neck_deform_layers}  # deformable encoder layers (MaskDINO: 6; fpn: 0 = none)
   heads: 8
   points: 4
+  ffn_dim: ${scale.vishall3d.neck_ffn_dim}
 stride: ${scale.vishall3d.stride}              # 3-D volume stride w.r.t. the label grid (paper 4: 64x64x8)
 channels: ${scale.vishall3d.channels}
 feat_stride: 8                                 # stride of the fused 2-D feature map F2D
+pad_multiple: ${scale.vishall3d.pad_multiple}  # zero-pad images bottom/right to multiples (128: 370x1220 -> 384x1280)
+depth_net: unet                                # unet (code's small 2-D U-Net) | convs (two 3x3 conv blocks)
 depth_bins: ${scale.vishall3d.depth_bins}      # Dp bins on [depth_min, depth_max)
 depth_min: 0.0
 depth_max: 51.2
@@ -21,20 +26,28 @@ visibility: occlusion_aware                    # occlusion_aware | oov_only
 udf: true                                      # true: UDF + RoI features; false: hard lifting
 udf_beta: 10.0
 udf_radius: 1.0
-hard_lifting: project                          # udf=false: project (each voxel takes its pixel) | depth (public code)
-refine: true                                   # Lift-Splat with Dp + 3-D deformable attention
+udf_relative_cutoff: false                     # true: also 0 where u > 0.2 m and u/D > 0.1 (code)
+roi_pooling: max                               # max (RoI pooling, paper + code) | align (RoIAlign, bins averaged)
+hard_lifting: depth                            # udf=false: depth (one voxel per pixel of D) | project (no depth)
+hard_threshold: 0.05                           # depth: coarse voxel kept if > this fraction of its voxels is hit
+refine: true                                   # Lift-Splat frustum with Dp + 3-D deformable attention
+refine_attention: frustum                      # frustum (cross-attention into F x Dp, code) | volume (self-attention)
+splat_reduction: sum                           # volume: Lift-Splat pooling sum (LSS) | mean
 refine_layers: 3
 refine_heads: 4
-refine_points: 4
+refine_points: 8
 refine_ffn: ${scale.vishall3d.refine_ffn}
-volume_net: convs                              # convs (public code) | unet (single 3-D U-Net head)
+volume_net: convs                              # convs (code) | unet (single 3-D U-Net head)
 unet_levels: ${scale.vishall3d.unet_levels}
+unet_block: ${scale.vishall3d.unet_block}      # bottleneck (code's dilated bottlenecks) | double_conv
 visible_only: false                            # true when pre-training stage 1 for OcclusionMAE
 ce_weight: 1.0
 sem_scal_weight: 1.0
 geo_scal_weight: 1.0
 depth_loss_weight: ${scale.vishall3d.depth_loss_weight}
+depth_target: voxels                           # voxels (depth of the GT voxels, code) | input (D, paper)
 depth_sigma: 0.5
+grad_clip: 10.0                                # gradient-norm clipping (code); null = off
 log_images: true
 optim:
   lr: ${scale.vishall3d.lr}
@@ -42,3 +55,4 @@ optim:
   warmup_iters: ${scale.vishall3d.warmup_iters}
   milestones: ${scale.vishall3d.milestones}
   gamma: 0.1
+  backbone_lr_mult: ${scale.vishall3d.backbone_lr_mult}  # image encoder at lr x this (code: 0.1)

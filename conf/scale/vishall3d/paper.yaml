@@ -5,14 +5,19 @@ lr: 1.0e-4
 warmup_iters: 0
 milestones: [20, 25]            # public code conf.yaml
 backbone_depth: 50
-backbone_weights: imagenet
+backbone_weights: imagenet      # the paper starts from MaskDINO R50 COCO panoptic: set a path to that checkpoint
+backbone_lr_mult: 0.1           # public code: the MaskDINO encoder at lr/10
+neck_type: maskdino
 neck_channels: 256
 neck_deform_layers: 6           # MaskDINO's pixel decoder depth
+neck_ffn_dim: 2048              # MaskDINO's encoder FFN
+pad_multiple: 128               # 370x1220 -> 384x1280 (SemanticKITTI), 376x1408 -> 384x1408 (KITTI-360), as the code
 channels: 256                   # public code dim_unet
 stride: 4                       # 64x64x8 volume
 depth_bins: 128                 # 0.4 m bins on 0-51.2 m
-refine_ffn: 512
+refine_ffn: 512                 # public code: 2 x dim
 unet_levels: 3
-mae_channel_mults: [1, 2, 2]    # our U-Net uses plain double 3x3x3 convs, not the code's bottlenecks: this
-                                # width keeps the total near the paper's 127.8M parameters (120.6M)
+unet_block: bottleneck          # public code's dilated-bottleneck 3-D U-Net
+mae_channel_mults: null         # 1, 2, 4 as the public code
+embed_dim: 16                   # public code: dim / stride^2 per voxel
 depth_loss_weight: 1.0e-3       # public code
