@@ -269,7 +269,11 @@ def test_bev_map_matches_loop_and_image_logging(tmp_path: Path) -> None:
 def test_channels_last_changes_the_conv_layouts_but_no_loss_or_gradient() -> None:
     info = make_info()
     torch.manual_seed(0)
-    plain = VisFrontierStage(info, **{**TINY, "volume_net": "unet"})
+    # The backbone is frozen: its max pooling (and the RoI max pooling behind it) routes a gradient to one of two
+    # nearly tied inputs, which a rounding difference can swap, so backbone gradients may jump; the forward stays
+    # continuous, and every trainable gradient after it differs by rounding only.
+    frozen = {"depth": 18, "weights": None, "trainable": False}
+    plain = VisFrontierStage(info, **{**TINY, "volume_net": "unet", "backbone": frozen})
     converted = to_channels_last(copy.deepcopy(plain))
     convs = [m for m in converted.modules() if isinstance(m, torch.nn.Conv2d | torch.nn.Conv3d)]
     assert {type(m) for m in convs} == {torch.nn.Conv2d, torch.nn.Conv3d}
