@@ -11,9 +11,12 @@ from occbench.stages.visfrontier import VisFrontierStage
 from test_vishall3d_stages import make_info
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
-KNOBS = ("theta_a", "visibility", "udf", "udf_beta", "udf_radius", "refine", "refine_layers", "refine_heads",
-         "refine_points", "depth_bins", "depth_loss_weight", "stride", "backbone", "neck")
-MAE_KNOBS = ("omae", "denoise", "max_shift", "noise_axes", "joint", "stage1_ckpt", "fuse")
+KNOBS = ("theta_a", "visibility", "udf", "udf_beta", "udf_radius", "udf_relative_cutoff", "roi_pooling",
+         "hard_lifting", "hard_threshold", "refine", "refine_attention", "splat_reduction", "refine_layers",
+         "refine_heads", "refine_points", "depth_net", "depth_bins", "depth_target", "depth_loss_weight", "stride",
+         "pad_multiple", "unet_block", "grad_clip", "backbone", "neck")
+MAE_KNOBS = ("omae", "denoise", "noise", "noise_at_test", "max_shift", "noise_axes", "joint", "stage1_ckpt", "fuse",
+             "mae_context", "mae_unet_block")
 
 
 def _compose(*overrides: str):
@@ -42,5 +45,9 @@ def test_paper_scale_values() -> None:
     assert model.depth_max == 51.2 and model.max_shift == 3 and model.udf_beta == 10.0 and model.udf_radius == 1.0
     assert model.optim.lr == 1e-4 and model.optim.weight_decay == 1e-4
     assert cfg.trainer.max_epochs == 30 and cfg.data.batch_size == 4
+    assert model.neck.type == "maskdino" and model.neck.deform_layers == 6 and model.pad_multiple == 128
+    assert model.refine_attention == "frustum" and model.refine_points == 8 and model.unet_block == "bottleneck"
+    assert model.optim.backbone_lr_mult == 0.1 and model.grad_clip == 10.0 and model.depth_target == "voxels"
     baseline = _compose("+exp=vishall3d_baseline", "scale=paper").model
     assert not baseline.udf and not baseline.refine and baseline.volume_net == "unet"
+    assert baseline.hard_lifting == "depth"

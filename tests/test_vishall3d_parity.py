@@ -515,3 +515,19 @@ def test_label_scale_4_evaluates_the_official_full_resolution_protocol(tmp_path:
     # blocks as false positives only; the official protocol finds the 4 occupied labels inside the 5 × 64 predicted
     # voxels, of which the invalid (0, 0, 1) is dropped.
     assert coarse["iou"] == 0.0 and official["iou"] == pytest.approx(4 / (5 * 64 - 1), abs=1e-6)
+
+
+def test_kitti360_at_label_scale_2_carries_the_official_labels(tmp_path: Path) -> None:
+    from fixtures_real import write_kitti360
+    from occbench.data.contract import check_sample
+    from occbench.data.kitti360 import KITTI360DataModule, load_kitti360_labels
+
+    write_kitti360(tmp_path)
+    dm = KITTI360DataModule(str(tmp_path), depth_root=None, cache_dir=str(tmp_path / "cache"), label_scale=2,
+                            splits={"train": ["00"], "val": ["06"], "test": ["09"]})
+    sample = dm.dataset("val")[0]
+    check_sample(sample, dm.info)
+    voxels = tmp_path / "data_2d_raw" / "2013_05_28_drive_0006_sync" / "voxels"
+    full = load_kitti360_labels(voxels / "000000.label", voxels / "000000.invalid")
+    assert sample["voxel_label"].shape == (128, 128, 16)
+    np.testing.assert_array_equal(sample["voxel_label_full"].numpy(), full)
