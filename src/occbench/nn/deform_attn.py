@@ -259,23 +259,44 @@ class DeformAttn3D(nn.Module):
         return self.output_proj(torch.cat(outs, dim=1))
 
 
-class _Encoder3DLayer(nn.Module):
-    """Post-norm deformable self-attention + FFN layer (Deformable-DETR encoder layer, 3-D)."""
+class PostNormLayer(nn.Module):
+    """A Deformable-DETR encoder layer around an attention module: ``x = LN(x + Attn)``, ``x = LN(x + FFN(x))``.
 
-    def __init__(self, embed_dim: int, num_heads: int, num_points: int, ffn_dim: int, dropout: float) -> None:
+    The sub-module names (``attn``, ``norm1``, ``ffn.0`` / ``ffn.3``, ``norm2``) are what the MaskDINO key
+    table of ``occbench.nn.necks`` maps onto. Subclasses compute the attention and call :meth:`residual`.
+
+    Args:
+        attn: the attention module.
+        embed_dim: channels ``C``.
+        ffn_dim: FFN hidden width.
+        dropout: dropout of the attention output and in the FFN.
+    """
+
+    def __init__(self, attn: nn.Module, embed_dim: int, ffn_dim: int, dropout: float) -> None:
         super().__init__()
-        self.attn = DeformAttn3D(embed_dim, num_heads, num_points)
+        self.attn = attn
         self.norm1 = nn.LayerNorm(embed_dim)
         self.ffn = nn.Sequential(nn.Linear(embed_dim, ffn_dim), nn.ReLU(inplace=True), nn.Dropout(dropout),
                                  nn.Linear(ffn_dim, embed_dim))
         self.norm2 = nn.LayerNorm(embed_dim)
         self.dropout = nn.Dropout(dropout)
 
+    def residual(self, x: torch.Tensor, attended: torch.Tensor) -> torch.Tensor:
+        """``[..., C]`` input and attention output → ``[..., C]``."""
+        x = self.norm1(x + self.dropout(attended))
+        return self.norm2(x + self.dropout(self.ffn(x)))
+
+
+class _Encoder3DLayer(PostNormLayer):
+    """Post-norm deformable self-attention + FFN layer (Deformable-DETR encoder layer, 3-D)."""
+
+    def __init__(self, embed_dim: int, num_heads: int, num_points: int, ffn_dim: int, dropout: float) -> None:
+        super().__init__(DeformAttn3D(embed_dim, num_heads, num_points), embed_dim, ffn_dim, dropout)
+
     def forward(self, src: torch.Tensor, pos: torch.Tensor, ref: torch.Tensor, size: torch.Size,
                 chunk_size: int | None) -> torch.Tensor:
         volume = src.transpose(1, 2).reshape(src.shape[0], src.shape[2], *size)
-        src = self.norm1(src + self.dropout(self.attn(src + pos, ref, volume, chunk_size)))
-        return self.norm2(src + self.dropout(self.ffn(src)))
+        return self.residual(src, self.attn(src + pos, ref, volume, chunk_size))
 
 
 class DeformableEncoder3D(nn.Module):
@@ -414,23 +435,15 @@ class FrustumDeformAttn(nn.Module):
         return torch.cat(outs, dim=0)
 
 
-class _FrustumLayer(nn.Module):
+class _FrustumLayer(PostNormLayer):
     """Post-norm frustum cross-attention + FFN (the code's ``DeformableTransformerEncoderLayer``)."""
 
     def __init__(self, embed_dim: int, num_heads: int, num_points: int, ffn_dim: int, dropout: float) -> None:
-        super().__init__()
-        self.attn = FrustumDeformAttn(embed_dim, num_heads, num_points)
-        self.norm1 = nn.LayerNorm(embed_dim)
-        self.ffn = nn.Sequential(nn.Linear(embed_dim, ffn_dim), nn.ReLU(inplace=True), nn.Dropout(dropout),
-                                 nn.Linear(ffn_dim, embed_dim))
-        self.norm2 = nn.LayerNorm(embed_dim)
-        self.dropout = nn.Dropout(dropout)
+        super().__init__(FrustumDeformAttn(embed_dim, num_heads, num_points), embed_dim, ffn_dim, dropout)
 
     def forward(self, x: torch.Tensor, ref: torch.Tensor, value: torch.Tensor, depth_prob: torch.Tensor,
                 chunk_size: int | None) -> torch.Tensor:
-        frustum = self.attn.frustum(value, depth_prob)
-        x = self.norm1(x + self.dropout(self.attn(x, ref, frustum, chunk_size)))
-        return self.norm2(x + self.dropout(self.ffn(x)))
+        return self.residual(x, self.attn(x, ref, self.attn.frustum(value, depth_prob), chunk_size))
 
 
 class FrustumDeformableEncoder(nn.Module):

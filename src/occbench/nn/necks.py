@@ -8,7 +8,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from occbench.nn.blocks import sine_positional_encoding_2d
-from occbench.nn.deform_attn import MSDeformAttn2D
+from occbench.nn.deform_attn import MSDeformAttn2D, PostNormLayer
 
 
 class FPN(nn.Module):
@@ -53,23 +53,16 @@ class FPN(nn.Module):
         return outs
 
 
-class _Encoder2DLayer(nn.Module):
+class _Encoder2DLayer(PostNormLayer):
     """Post-norm multi-scale deformable self-attention + FFN (Deformable-DETR encoder layer)."""
 
     def __init__(self, channels: int, num_levels: int, num_heads: int, num_points: int, ffn_dim: int,
                  dropout: float) -> None:
-        super().__init__()
-        self.attn = MSDeformAttn2D(channels, num_heads, num_levels, num_points)
-        self.norm1 = nn.LayerNorm(channels)
-        self.ffn = nn.Sequential(nn.Linear(channels, ffn_dim), nn.ReLU(inplace=True), nn.Dropout(dropout),
-                                 nn.Linear(ffn_dim, channels))
-        self.norm2 = nn.LayerNorm(channels)
-        self.dropout = nn.Dropout(dropout)
+        super().__init__(MSDeformAttn2D(channels, num_heads, num_levels, num_points), channels, ffn_dim, dropout)
 
     def forward(self, src: torch.Tensor, pos: torch.Tensor, ref: torch.Tensor, shapes: torch.Tensor,
                 starts: torch.Tensor) -> torch.Tensor:
-        src = self.norm1(src + self.dropout(self.attn(src + pos, ref, src, shapes, starts)))
-        return self.norm2(src + self.dropout(self.ffn(src)))
+        return self.residual(src, self.attn(src + pos, ref, src, shapes, starts))
 
 
 class DeformableEncoder(nn.Module):
