@@ -117,17 +117,18 @@ def _trilinear(volume: torch.Tensor, loc: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def test_frustum_attention_matches_a_loop_over_queries_heads_and_points() -> None:
+@pytest.mark.parametrize("max_volume", [0, 1 << 24])  # factorised, built
+def test_frustum_attention_matches_a_loop_over_queries_heads_and_points(max_volume: int) -> None:
     torch.manual_seed(0)
     c, heads, points, bins, h, w = 8, 2, 3, 5, 4, 6
-    attn = FrustumDeformAttn(c, heads, points)
+    attn = FrustumDeformAttn(c, heads, points, max_volume=max_volume)
     for linear in (attn.sampling_offsets, attn.depth_offsets, attn.attention_weights):
         torch.nn.init.normal_(linear.weight, std=0.5)
     value = torch.randn(c, h, w)
     depth_prob = torch.rand(bins, h, w).softmax(0)
     query = torch.randn(7, c)
     ref = torch.rand(7, 3)
-    out = attn(query, ref, attn.frustum(value, depth_prob), chunk_size=3)
+    out = attn(query, ref, value, depth_prob, chunk_size=3)
     projected = attn.value_proj(value.flatten(1).T).T.reshape(c, h, w).detach()
     cd = c // heads
     with torch.no_grad():
@@ -531,3 +532,38 @@ def test_kitti360_at_label_scale_2_carries_the_official_labels(tmp_path: Path) -
     full = load_kitti360_labels(voxels / "000000.label", voxels / "000000.invalid")
     assert sample["voxel_label"].shape == (128, 128, 16)
     np.testing.assert_array_equal(sample["voxel_label_full"].numpy(), full)
+
+
+def test_frustum_attention_gradients_equal_sampling_the_built_volume() -> None:
+    """The factorised sampling against trilinear ``grid_sample`` of the materialised ``F ⊗ Dp`` volume."""
+    torch.manual_seed(1)
+    c, heads, points, bins, h, w = 8, 2, 3, 5, 4, 6
+    attn = FrustumDeformAttn(c, heads, points, max_volume=0)
+    for linear in (attn.sampling_offsets, attn.depth_offsets, attn.attention_weights):
+        torch.nn.init.normal_(linear.weight, std=0.5)
+    value = torch.randn(c, h, w, requires_grad=True)
+    logits = torch.randn(bins, h, w, requires_grad=True)
+    query, ref = torch.randn(9, c), torch.rand(9, 3)
+
+    def built() -> torch.Tensor:
+        projected = attn.value_proj(value.flatten(1).T).T.reshape(heads, c // heads, 1, h, w)
+        volume = projected * logits.softmax(0)[None, None]
+        offsets = torch.cat([attn.sampling_offsets(query).view(9, heads, points, 2),
+                             attn.depth_offsets(query).view(9, heads, points, 1)], -1)
+        loc = ref[:, None, None] + offsets / torch.tensor([w, h, bins], dtype=torch.float32)
+        grid = (2 * loc - 1).transpose(0, 1)[:, None]
+        sampled = torch.nn.functional.grid_sample(volume, grid, mode="bilinear", align_corners=False)[:, :, 0]
+        weights = attn.attention_weights(query).view(9, heads, points).softmax(-1).permute(1, 0, 2)[:, None]
+        return (sampled * weights).sum(-1).reshape(c, 9).T
+
+    grads = []
+    for fn in (lambda: attn(query, ref, value, logits.softmax(0)), built):
+        attn.zero_grad()
+        value.grad = logits.grad = None
+        out = fn()
+        (out * torch.linspace(-1, 1, out.numel()).view_as(out)).sum().backward()
+        grads.append([out.detach(), value.grad, logits.grad, attn.sampling_offsets.weight.grad,
+                      attn.depth_offsets.weight.grad, attn.value_proj.weight.grad])
+    # float32 sums of a few dozen terms of order 1: agreement to 1e-5.
+    for a, b in zip(*grads, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)

@@ -349,23 +349,30 @@ class FrustumDeformAttn(nn.Module):
     is splatted into voxels). Each query has a normalised reference point ``(u/W, v/H, d/d_max)`` (the
     ``align_corners=False`` convention, so bin ``k`` of ``D`` is at ``(k + 0.5)/D``), predicts per head ``P``
     offsets in feature pixels and depth bins and a softmax over them, and reads ``V_m`` trilinearly there
-    (``F.grid_sample`` on 5-D input, zero outside). That equals DFA3D's kernel, which weighs the bilinear
-    image samples by the linearly interpolated depth score (``luang321/vishall3d``
-    ``models/modules/transformer.py`` L24-176 on ``models/modules/dfa.py`` L266-293). As there, there is no
-    output projection; the sampling offsets follow Deformable-DETR (image plane) and the code (depth:
+    (zero outside). As DFA3D's kernel, which weighs the bilinear image samples by the linearly interpolated
+    depth score (``luang321/vishall3d`` ``models/modules/transformer.py`` L24-176 on ``models/modules/dfa.py``
+    L266-293), the volume is never built: trilinear interpolation of a product factorises into, for each of
+    the four image-plane corners, its bilinear weight × the feature there (``F.grid_sample``, nearest, at the
+    pixel centre) × ``Dp`` there interpolated along depth (``F.grid_sample`` on ``[D, h, w]``), which keeps
+    the memory at that of the samples (the ``[C, D, h, w]`` volume is 1 GB per layer at paper scale). A
+    volume of at most ``max_volume`` elements is built and sampled in one trilinear ``F.grid_sample``
+    instead, the same numbers (to float rounding) about twice as fast on small inputs. As in the code there is
+    no output projection; the sampling offsets follow Deformable-DETR (image plane) and the code (depth:
     ``(cos θ_m + sin θ_m)/2 · p`` bins).
 
     Args:
         embed_dim: channels ``C`` of queries and image features (divisible by ``num_heads``).
         num_heads: heads ``M``.
         num_points: sampling points per head ``P``.
+        max_volume: largest ``C·D·h·w`` that is built rather than factorised.
     """
 
-    def __init__(self, embed_dim: int, num_heads: int = 4, num_points: int = 8) -> None:
+    def __init__(self, embed_dim: int, num_heads: int = 4, num_points: int = 8, max_volume: int = 1 << 24) -> None:
         super().__init__()
         if embed_dim % num_heads != 0:
             raise ValueError(f"embed_dim {embed_dim} is not divisible by num_heads {num_heads}")
         self.embed_dim, self.num_heads, self.num_points = embed_dim, num_heads, num_points
+        self.max_volume = int(max_volume)
         self.sampling_offsets = nn.Linear(embed_dim, num_heads * num_points * 2)
         self.depth_offsets = nn.Linear(embed_dim, num_heads * num_points)
         self.attention_weights = nn.Linear(embed_dim, num_heads * num_points)
@@ -386,21 +393,15 @@ class FrustumDeformAttn(nn.Module):
         nn.init.xavier_uniform_(self.value_proj.weight)
         nn.init.zeros_(self.value_proj.bias)
 
-    def frustum(self, value: torch.Tensor, depth_prob: torch.Tensor) -> torch.Tensor:
-        """``value`` ``[C, h, w]`` and ``depth_prob`` ``[D, h, w]`` of one sample → ``[M, C/M, D, h, w]``."""
-        c, h, w = value.shape
-        v = self.value_proj(value.flatten(1).transpose(0, 1)).transpose(0, 1)
-        v = v.reshape(self.num_heads, c // self.num_heads, 1, h, w)
-        return v * depth_prob[None, None]
-
-    def forward(self, query: torch.Tensor, reference_points: torch.Tensor, frustum: torch.Tensor,
-                chunk_size: int | None = None) -> torch.Tensor:
-        """Attend from the queries of one sample to its frustum volume.
+    def forward(self, query: torch.Tensor, reference_points: torch.Tensor, value: torch.Tensor,
+                depth_prob: torch.Tensor, chunk_size: int | None = None) -> torch.Tensor:
+        """Attend from the queries of one sample to its frustum.
 
         Args:
             query: ``[N, C]``.
             reference_points: ``[N, 3]`` normalised ``(u, v, d)`` in ``[0, 1]``.
-            frustum: ``[M, C/M, D, h, w]`` from :meth:`frustum`.
+            value: ``[C, h, w]`` image features.
+            depth_prob: ``[D, h, w]`` depth distribution of every feature pixel.
             chunk_size: queries per sampling chunk (``None`` = all at once).
 
         Returns:
@@ -412,11 +413,17 @@ class FrustumDeformAttn(nn.Module):
         n = query.shape[0]
         if reference_points.shape != (n, 3):
             raise ValueError(f"expected reference_points [{n},3], got {tuple(reference_points.shape)}")
-        if frustum.dim() != 5 or frustum.shape[:2] != (m, c // m):
-            raise ValueError(f"expected frustum [{m},{c // m},D,h,w], got {tuple(frustum.shape)}")
-        bins, h, w = frustum.shape[2:]
+        if value.dim() != 3 or value.shape[0] != c or depth_prob.dim() != 3 or depth_prob.shape[1:] != value.shape[1:]:
+            raise ValueError(f"expected value [{c},h,w] and depth_prob [D,h,w], got {tuple(value.shape)}, "
+                             f"{tuple(depth_prob.shape)}")
+        bins, h, w = depth_prob.shape
+        heads = self.value_proj(value.flatten(1).transpose(0, 1)).transpose(0, 1).reshape(m, c // m, h, w)
+        built = c * bins * h * w <= self.max_volume
+        volume = heads[:, :, None] * depth_prob[None, None] if built else None
+        prob = depth_prob[None, None].expand(m, 1, bins, h, w)
         # Offsets are in feature pixels (u, v) and depth bins (d).
         normaliser = torch.tensor([w, h, bins], dtype=query.dtype, device=query.device)
+        size = torch.tensor([w, h], dtype=query.dtype, device=query.device)
         step = n if chunk_size is None else chunk_size
         outs = []
         for start in range(0, n, step):
@@ -425,13 +432,27 @@ class FrustumDeformAttn(nn.Module):
             offsets = torch.cat([self.sampling_offsets(q).view(k, m, p, 2),
                                  self.depth_offsets(q).view(k, m, p, 1)], dim=-1)
             weights = self.attention_weights(q).view(k, m, p).softmax(-1)
-            loc = reference_points[start:start + step, None, None, :] + offsets / normaliser
-            # grid_sample reads a [M, Cd, D, h, w] input with grid (x→w, y→h, z→D) = (u, v, d).
-            grid = (2 * loc - 1).transpose(0, 1).reshape(m, 1, k, p, 3)
-            sampled = F.grid_sample(frustum, grid.to(frustum.dtype), mode="bilinear", padding_mode="zeros",
-                                    align_corners=False)  # [M, Cd, 1, k, p]
-            out = (sampled[:, :, 0] * weights.permute(1, 0, 2)[:, None]).sum(-1)  # [M, Cd, k]
-            outs.append(out.reshape(c, k).transpose(0, 1))
+            loc = (reference_points[start:start + step, None, None, :] + offsets / normaliser).transpose(0, 1)
+            if volume is not None:
+                # grid_sample reads [M, Cd, D, h, w] with grid (x→w, y→h, z→D) = (u, v, d).
+                out = F.grid_sample(volume, (2 * loc - 1)[:, None], mode="bilinear", padding_mode="zeros",
+                                    align_corners=False)[:, :, 0]
+                outs.append((out * weights.permute(1, 0, 2)[:, None]).sum(-1).reshape(c, k).transpose(0, 1))
+                continue
+            pixel = loc[..., :2] * size - 0.5  # [M, k, P, 2] in feature-pixel coordinates, centres at integers
+            base = pixel.floor()
+            frac = pixel - base
+            depth = 2 * loc[..., 2:] - 1
+            out = 0.0
+            for corner in ((0, 0), (1, 0), (0, 1), (1, 1)):
+                offset = torch.tensor(corner, dtype=pixel.dtype, device=pixel.device)
+                bilinear = torch.where(offset.bool(), frac, 1 - frac).prod(-1)  # [M, k, P]
+                centre = 2 * (base + offset + 0.5) / size - 1
+                feat = F.grid_sample(heads, centre, mode="nearest", padding_mode="zeros", align_corners=False)
+                score = F.grid_sample(prob, torch.cat([centre, depth], dim=-1)[:, None], mode="bilinear",
+                                      padding_mode="zeros", align_corners=False)[:, :, 0]  # [M, 1, k, P]
+                out = out + feat * (bilinear[:, None] * score)
+            outs.append((out * weights.permute(1, 0, 2)[:, None]).sum(-1).reshape(c, k).transpose(0, 1))
         return torch.cat(outs, dim=0)
 
 
@@ -443,7 +464,7 @@ class _FrustumLayer(PostNormLayer):
 
     def forward(self, x: torch.Tensor, ref: torch.Tensor, value: torch.Tensor, depth_prob: torch.Tensor,
                 chunk_size: int | None) -> torch.Tensor:
-        return self.residual(x, self.attn(x, ref, self.attn.frustum(value, depth_prob), chunk_size))
+        return self.residual(x, self.attn(x, ref, value, depth_prob, chunk_size))
 
 
 class FrustumDeformableEncoder(nn.Module):
