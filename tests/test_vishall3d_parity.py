@@ -518,6 +518,7 @@ def test_label_scale_4_evaluates_the_official_full_resolution_protocol(tmp_path:
     assert coarse["iou"] == 0.0 and official["iou"] == pytest.approx(4 / (5 * 64 - 1), abs=1e-6)
 
 
+@pytest.mark.slow  # writes a KITTI-360 tree and downsamples it (half a minute); the SemanticKITTI test above is fast
 def test_kitti360_at_label_scale_2_carries_the_official_labels(tmp_path: Path) -> None:
     from fixtures_real import write_kitti360
     from occbench.data.contract import check_sample
