@@ -269,11 +269,8 @@ def test_bev_map_matches_loop_and_image_logging(tmp_path: Path) -> None:
 def test_channels_last_changes_the_conv_layouts_but_no_loss_or_gradient() -> None:
     info = make_info()
     torch.manual_seed(0)
-    # The backbone is frozen: its max pooling (and the RoI max pooling behind it) routes a gradient to one of two
-    # nearly tied inputs, which a rounding difference can swap, so backbone gradients may jump; the forward stays
-    # continuous, and every trainable gradient after it differs by rounding only.
-    frozen = {"depth": 18, "weights": None, "trainable": False}
-    plain = VisFrontierStage(info, **{**TINY, "volume_net": "unet", "backbone": frozen})
+    # float64: the layouts then differ only in summation order, far below any error a layout bug would make.
+    plain = VisFrontierStage(info, **{**TINY, "volume_net": "unet"}).double()
     converted = to_channels_last(copy.deepcopy(plain))
     convs = [m for m in converted.modules() if isinstance(m, torch.nn.Conv2d | torch.nn.Conv3d)]
     assert {type(m) for m in convs} == {torch.nn.Conv2d, torch.nn.Conv3d}
@@ -283,7 +280,8 @@ def test_channels_last_changes_the_conv_layouts_but_no_loss_or_gradient() -> Non
     # 1×1 kernels are contiguous in both layouts; the others are not.
     assert {type(m) for m in convs if not m.weight.is_contiguous()} == {torch.nn.Conv2d, torch.nn.Conv3d}
     assert all(b.is_contiguous() for b in converted.buffers())
-    batch = make_batch(info)
+    batch = {k: v.double() if isinstance(v, torch.Tensor) and v.is_floating_point() else v
+             for k, v in make_batch(info).items()}
     results = []
     for stage in (plain, converted):
         torch.manual_seed(1)
@@ -291,10 +289,14 @@ def test_channels_last_changes_the_conv_layouts_but_no_loss_or_gradient() -> Non
         loss.backward()
         results.append((loss.detach(), [p.grad for p in stage.parameters()]))
     (loss_a, grads_a), (loss_b, grads_b) = results
-    torch.testing.assert_close(loss_b, loss_a, rtol=1e-5, atol=1e-6)
+    # Error bound: reordering a float64 sum of n terms moves it by at most ~n·u·Σ|terms| (u = 1.1e-16). The
+    # largest reductions here (a convolution's weight gradient over batch × voxels) have n < 1e5, and
+    # BatchNorm over a batch of two amplifies by at most ~1e2: 1e5 · 1.1e-16 · 1e2 ≈ 1e-9 of the gradient
+    # scale. A wrong layout changes gradients by O(1) of that scale. Biases before a BatchNorm have a true
+    # gradient of 0, so the bound is taken against the largest gradient of the model, not of each tensor.
+    torch.testing.assert_close(loss_b, loss_a, rtol=1e-12, atol=0.0)
+    scale = max(g.abs().max() for g in grads_a if g is not None)
     for a, b in zip(grads_a, grads_b, strict=True):
         assert (a is None) == (b is None)
-        # Other kernels sum in another float32 order, and BatchNorm over a tiny batch amplifies that to
-        # ~0.3% of a gradient (one thread); biases before a BatchNorm have gradients of pure noise (~1e-7).
         if a is not None:
-            assert (b - a).abs().max() <= 1e-2 * a.abs().max() + 1e-5
+            assert (b - a).abs().max() <= 1e-9 * scale

@@ -316,8 +316,9 @@ class VisFrontierNet(nn.Module):
         if K.shape != (b, 3, 3) or cam_from_ego.shape != (b, 4, 4) or depth.shape != (b, *self.input_size):
             raise ValueError(f"expected K [B,3,3], cam_from_ego [B,4,4], depth [B,H,W], got {tuple(K.shape)}, "
                              f"{tuple(cam_from_ego.shape)}, {tuple(depth.shape)}")
-        K, cam_from_ego = K.float(), cam_from_ego.float()
-        img, depth = self.pad(img), self.pad(depth.float())
+        # Geometry in the model's float type (its voxel centres): float32, or float64 after .double().
+        K, cam_from_ego, depth = (t.to(self.centers.dtype) for t in (K, cam_from_ego, depth))
+        img, depth = self.pad(img), self.pad(depth)
         feat = self.image_features(img)
         folded = F.pixel_unshuffle(depth[:, None] / self.depth_max, self.feat_stride)
         context = self.depth_net(torch.cat([feat, folded], dim=1))
