@@ -70,6 +70,13 @@ def unet3d(in_channels: int, channels: int, num_levels: int, block: str, **kwarg
     return BottleneckUNet3D(in_channels, channels, num_levels=num_levels, channel_mults=kwargs.get("channel_mults"))
 
 
+def _first(keys: list[str], limit: int = 3) -> str:
+    """``a, b, c … (+n)`` or ``none``."""
+    if not keys:
+        return "none"
+    return ", ".join(keys[:limit]) + (f" … (+{len(keys) - limit})" if len(keys) > limit else "")
+
+
 def padded_size(size: tuple[int, int], multiple: int) -> tuple[int, int]:
     """``(H, W)`` rounded up to multiples of ``multiple``."""
     return tuple(-(-int(s) // multiple) * multiple for s in size)
@@ -268,10 +275,9 @@ class VisFrontierNet(nn.Module):
             self.neck.load_state_dict(decoder, strict=False)
         missing = sorted(set(own_decoder) - set(decoder)) if isinstance(self.neck, MaskDINOPixelDecoder) else \
             ["the neck (neck.type=fpn is not MaskDINO's pixel decoder; its tensors are unexpected)"]
-        more = lambda keys: ", ".join(keys[:3]) + (f" … (+{len(keys) - 3})" if len(keys) > 3 else "")  # noqa: E731
         log.info("model.backbone.weights=%s (MaskDINO): loaded %d tensors (ResNet %d, pixel decoder %d); missing: %s; "
                  "unexpected: %s; ignored %d (transformer decoder, mask branch)", path, len(resnet) + len(decoder),
-                 len(resnet), len(decoder), more(missing) or "none", more(unexpected) or "none", len(ignored))
+                 len(resnet), len(decoder), _first(missing), _first(unexpected), len(ignored))
 
     # ------------------------------------------------------------------------------------- forward
     def image_features(self, img: torch.Tensor) -> torch.Tensor:
