@@ -259,23 +259,44 @@ class DeformAttn3D(nn.Module):
         return self.output_proj(torch.cat(outs, dim=1))
 
 
-class _Encoder3DLayer(nn.Module):
-    """Post-norm deformable self-attention + FFN layer (Deformable-DETR encoder layer, 3-D)."""
+class PostNormLayer(nn.Module):
+    """A Deformable-DETR encoder layer around an attention module: ``x = LN(x + Attn)``, ``x = LN(x + FFN(x))``.
 
-    def __init__(self, embed_dim: int, num_heads: int, num_points: int, ffn_dim: int, dropout: float) -> None:
+    The sub-module names (``attn``, ``norm1``, ``ffn.0`` / ``ffn.3``, ``norm2``) are what the MaskDINO key
+    table of ``occbench.nn.necks`` maps onto. Subclasses compute the attention and call :meth:`residual`.
+
+    Args:
+        attn: the attention module.
+        embed_dim: channels ``C``.
+        ffn_dim: FFN hidden width.
+        dropout: dropout of the attention output and in the FFN.
+    """
+
+    def __init__(self, attn: nn.Module, embed_dim: int, ffn_dim: int, dropout: float) -> None:
         super().__init__()
-        self.attn = DeformAttn3D(embed_dim, num_heads, num_points)
+        self.attn = attn
         self.norm1 = nn.LayerNorm(embed_dim)
         self.ffn = nn.Sequential(nn.Linear(embed_dim, ffn_dim), nn.ReLU(inplace=True), nn.Dropout(dropout),
                                  nn.Linear(ffn_dim, embed_dim))
         self.norm2 = nn.LayerNorm(embed_dim)
         self.dropout = nn.Dropout(dropout)
 
+    def residual(self, x: torch.Tensor, attended: torch.Tensor) -> torch.Tensor:
+        """``[..., C]`` input and attention output → ``[..., C]``."""
+        x = self.norm1(x + self.dropout(attended))
+        return self.norm2(x + self.dropout(self.ffn(x)))
+
+
+class _Encoder3DLayer(PostNormLayer):
+    """Post-norm deformable self-attention + FFN layer (Deformable-DETR encoder layer, 3-D)."""
+
+    def __init__(self, embed_dim: int, num_heads: int, num_points: int, ffn_dim: int, dropout: float) -> None:
+        super().__init__(DeformAttn3D(embed_dim, num_heads, num_points), embed_dim, ffn_dim, dropout)
+
     def forward(self, src: torch.Tensor, pos: torch.Tensor, ref: torch.Tensor, size: torch.Size,
                 chunk_size: int | None) -> torch.Tensor:
         volume = src.transpose(1, 2).reshape(src.shape[0], src.shape[2], *size)
-        src = self.norm1(src + self.dropout(self.attn(src + pos, ref, volume, chunk_size)))
-        return self.norm2(src + self.dropout(self.ffn(src)))
+        return self.residual(src, self.attn(src + pos, ref, volume, chunk_size))
 
 
 class DeformableEncoder3D(nn.Module):
@@ -318,3 +339,191 @@ class DeformableEncoder3D(nn.Module):
         for layer in self.layers:
             src = layer(src, pos, ref, size, self.chunk_size)
         return src.transpose(1, 2).reshape(batch, c, *size)
+
+
+class FrustumDeformAttn(nn.Module):
+    """3-D deformable cross-attention from voxel queries into the depth-weighted image frustum (DFA3D-style).
+
+    The value of head ``m`` is the frustum volume ``V_m[c, d, y, x] = value_proj(F)[m, c, y, x] · Dp[d, y, x]``
+    (image features lifted along the depth bins by their depth probability: Lift-Splat's frustum before it
+    is splatted into voxels). Each query has a normalised reference point ``(u/W, v/H, d/d_max)`` (the
+    ``align_corners=False`` convention, so bin ``k`` of ``D`` is at ``(k + 0.5)/D``), predicts per head ``P``
+    offsets in feature pixels and depth bins and a softmax over them, and reads ``V_m`` trilinearly there
+    (zero outside). As DFA3D's kernel, which weighs the bilinear image samples by the linearly interpolated
+    depth score (``luang321/vishall3d`` ``models/modules/transformer.py`` L24-176 on ``models/modules/dfa.py``
+    L266-293), the volume is never built: trilinear interpolation of a product factorises into, for each of
+    the four image-plane corners, its bilinear weight × the feature there (``F.grid_sample``, nearest, at the
+    pixel centre) × ``Dp`` there interpolated along depth (``F.grid_sample`` on ``[D, h, w]``), which keeps
+    the memory at that of the samples (the ``[C, D, h, w]`` volume is 1 GB per layer at paper scale). A
+    volume of at most ``max_volume`` elements is built and sampled in one trilinear ``F.grid_sample``
+    instead, the same numbers (to float rounding) about twice as fast on small inputs. As in the code there is
+    no output projection; the sampling offsets follow Deformable-DETR (image plane) and the code (depth:
+    ``(cos θ_m + sin θ_m)/2 · p`` bins).
+
+    Args:
+        embed_dim: channels ``C`` of queries and image features (divisible by ``num_heads``).
+        num_heads: heads ``M``.
+        num_points: sampling points per head ``P``.
+        max_volume: largest ``C·D·h·w`` that is built rather than factorised.
+    """
+
+    def __init__(self, embed_dim: int, num_heads: int = 4, num_points: int = 8, max_volume: int = 1 << 24) -> None:
+        super().__init__()
+        if embed_dim % num_heads != 0:
+            raise ValueError(f"embed_dim {embed_dim} is not divisible by num_heads {num_heads}")
+        self.embed_dim, self.num_heads, self.num_points = embed_dim, num_heads, num_points
+        self.max_volume = int(max_volume)
+        self.sampling_offsets = nn.Linear(embed_dim, num_heads * num_points * 2)
+        self.depth_offsets = nn.Linear(embed_dim, num_heads * num_points)
+        self.attention_weights = nn.Linear(embed_dim, num_heads * num_points)
+        self.value_proj = nn.Linear(embed_dim, embed_dim)
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        nn.init.zeros_(self.sampling_offsets.weight)
+        ring = _direction_init(self.num_heads, 2)[:, None, :]
+        scale = torch.arange(1, self.num_points + 1, dtype=torch.float32)[None, :, None]
+        theta = torch.arange(self.num_heads, dtype=torch.float32) * (2 * math.pi / self.num_heads)
+        with torch.no_grad():
+            self.sampling_offsets.bias.copy_((ring * scale).reshape(-1))
+            self.depth_offsets.bias.copy_((((theta.cos() + theta.sin()) / 2)[:, None] * scale[0, :, 0]).reshape(-1))
+        nn.init.zeros_(self.depth_offsets.weight)
+        nn.init.zeros_(self.attention_weights.weight)
+        nn.init.zeros_(self.attention_weights.bias)
+        nn.init.xavier_uniform_(self.value_proj.weight)
+        nn.init.zeros_(self.value_proj.bias)
+
+    def forward(self, query: torch.Tensor, reference_points: torch.Tensor, value: torch.Tensor,
+                depth_prob: torch.Tensor, chunk_size: int | None = None) -> torch.Tensor:
+        """Attend from the queries of one sample to its frustum.
+
+        Args:
+            query: ``[N, C]``.
+            reference_points: ``[N, 3]`` normalised ``(u, v, d)`` in ``[0, 1]``.
+            value: ``[C, h, w]`` image features.
+            depth_prob: ``[D, h, w]`` depth distribution of every feature pixel.
+            chunk_size: queries per sampling chunk (``None`` = all at once).
+
+        Returns:
+            ``[N, C]``.
+        """
+        c, m, p = self.embed_dim, self.num_heads, self.num_points
+        if query.dim() != 2 or query.shape[1] != c:
+            raise ValueError(f"expected query [N,{c}], got {tuple(query.shape)}")
+        n = query.shape[0]
+        if reference_points.shape != (n, 3):
+            raise ValueError(f"expected reference_points [{n},3], got {tuple(reference_points.shape)}")
+        if value.dim() != 3 or value.shape[0] != c or depth_prob.dim() != 3 or depth_prob.shape[1:] != value.shape[1:]:
+            raise ValueError(f"expected value [{c},h,w] and depth_prob [D,h,w], got {tuple(value.shape)}, "
+                             f"{tuple(depth_prob.shape)}")
+        bins, h, w = depth_prob.shape
+        heads = self.value_proj(value.flatten(1).transpose(0, 1)).transpose(0, 1).reshape(m, c // m, h, w)
+        built = c * bins * h * w <= self.max_volume
+        volume = heads[:, :, None] * depth_prob[None, None] if built else None
+        prob = depth_prob[None, None].expand(m, 1, bins, h, w)
+        # Offsets are in feature pixels (u, v) and depth bins (d).
+        normaliser = torch.tensor([w, h, bins], dtype=query.dtype, device=query.device)
+        size = torch.tensor([w, h], dtype=query.dtype, device=query.device)
+        step = n if chunk_size is None else chunk_size
+        outs = []
+        for start in range(0, n, step):
+            q = query[start:start + step]
+            k = q.shape[0]
+            offsets = torch.cat([self.sampling_offsets(q).view(k, m, p, 2),
+                                 self.depth_offsets(q).view(k, m, p, 1)], dim=-1)
+            weights = self.attention_weights(q).view(k, m, p).softmax(-1)
+            loc = (reference_points[start:start + step, None, None, :] + offsets / normaliser).transpose(0, 1)
+            if volume is not None:
+                # grid_sample reads [M, Cd, D, h, w] with grid (x→w, y→h, z→D) = (u, v, d).
+                out = F.grid_sample(volume, (2 * loc - 1)[:, None], mode="bilinear", padding_mode="zeros",
+                                    align_corners=False)[:, :, 0]
+                outs.append((out * weights.permute(1, 0, 2)[:, None]).sum(-1).reshape(c, k).transpose(0, 1))
+                continue
+            pixel = loc[..., :2] * size - 0.5  # [M, k, P, 2] in feature-pixel coordinates, centres at integers
+            base = pixel.floor()
+            frac = pixel - base
+            depth = 2 * loc[..., 2:] - 1
+            out = 0.0
+            for corner in ((0, 0), (1, 0), (0, 1), (1, 1)):
+                offset = torch.tensor(corner, dtype=pixel.dtype, device=pixel.device)
+                bilinear = torch.where(offset.bool(), frac, 1 - frac).prod(-1)  # [M, k, P]
+                centre = 2 * (base + offset + 0.5) / size - 1
+                feat = F.grid_sample(heads, centre, mode="nearest", padding_mode="zeros", align_corners=False)
+                score = F.grid_sample(prob, torch.cat([centre, depth], dim=-1)[:, None], mode="bilinear",
+                                      padding_mode="zeros", align_corners=False)[:, :, 0]  # [M, 1, k, P]
+                out = out + feat * (bilinear[:, None] * score)
+            outs.append((out * weights.permute(1, 0, 2)[:, None]).sum(-1).reshape(c, k).transpose(0, 1))
+        return torch.cat(outs, dim=0)
+
+
+class _FrustumLayer(PostNormLayer):
+    """Post-norm frustum cross-attention + FFN (the code's ``DeformableTransformerEncoderLayer``)."""
+
+    def __init__(self, embed_dim: int, num_heads: int, num_points: int, ffn_dim: int, dropout: float) -> None:
+        super().__init__(FrustumDeformAttn(embed_dim, num_heads, num_points), embed_dim, ffn_dim, dropout)
+
+    def forward(self, x: torch.Tensor, ref: torch.Tensor, value: torch.Tensor, depth_prob: torch.Tensor,
+                chunk_size: int | None) -> torch.Tensor:
+        return self.residual(x, self.attn(x, ref, value, depth_prob, chunk_size))
+
+
+class FrustumDeformableEncoder(nn.Module):
+    """Refine the in-view voxels of a volume by frustum cross-attention into image features (VisHall3D code).
+
+    Every voxel that projects into the image is a query (its volume feature, no positional encoding) at its
+    projected ``(u, v, d)``; ``num_layers`` post-norm layers ``x = LN(x + Attn(x))``, ``x = LN(x + FFN(x))``
+    update the queries; the result is written back and the input is added to the whole volume, as the
+    code's encoder does (``models/modules/transformer.py`` L223-252: out-of-view voxels come out doubled).
+
+    Args:
+        embed_dim: channels ``C`` of the volume and the image features.
+        num_layers: layers.
+        num_heads: heads (the code: 4).
+        num_points: sampling points per head (the code: 8).
+        ffn_dim: FFN hidden width (the code: ``2·C``).
+        dropout: dropout in attention output and FFN.
+        chunk_size: queries per sampling chunk (``None`` = all at once).
+    """
+
+    def __init__(self, embed_dim: int, num_layers: int, num_heads: int = 4, num_points: int = 8,
+                 ffn_dim: int = 512, dropout: float = 0.0, chunk_size: int | None = None) -> None:
+        super().__init__()
+        self.embed_dim, self.chunk_size = embed_dim, chunk_size
+        self.layers = nn.ModuleList(_FrustumLayer(embed_dim, num_heads, num_points, ffn_dim, dropout)
+                                    for _ in range(num_layers))
+
+    def forward(self, volume: torch.Tensor, value: torch.Tensor, depth_prob: torch.Tensor,
+                reference_points: torch.Tensor, in_view: torch.Tensor) -> torch.Tensor:
+        """Refine.
+
+        Args:
+            volume: ``[B, C, X, Y, Z]``.
+            value: ``[B, C, h, w]`` image (context) features.
+            depth_prob: ``[B, D, h, w]`` depth distribution of every feature pixel.
+            reference_points: ``[B, X·Y·Z, 3]`` normalised ``(u, v, d)`` of every voxel centre (row-major).
+            in_view: ``[B, X·Y·Z]`` bool, the voxels that are queries.
+
+        Returns:
+            ``[B, C, X, Y, Z]``.
+        """
+        c = self.embed_dim
+        if volume.dim() != 5 or volume.shape[1] != c:
+            raise ValueError(f"expected volume [B,{c},X,Y,Z], got {tuple(volume.shape)}")
+        b, num = volume.shape[0], volume[0, 0].numel()
+        if value.dim() != 4 or value.shape[:2] != (b, c) or depth_prob.dim() != 4 or \
+                depth_prob.shape[0] != b or depth_prob.shape[2:] != value.shape[2:]:
+            raise ValueError(f"expected value [{b},{c},h,w] and depth_prob [{b},D,h,w], got {tuple(value.shape)}, "
+                             f"{tuple(depth_prob.shape)}")
+        if reference_points.shape != (b, num, 3) or in_view.shape != (b, num):
+            raise ValueError(f"expected reference_points [{b},{num},3] and in_view [{b},{num}], got "
+                             f"{tuple(reference_points.shape)}, {tuple(in_view.shape)}")
+        flat = volume.flatten(2).transpose(1, 2)  # [B, N, C]
+        refined = []
+        for i in range(b):
+            keep = in_view[i]
+            x, ref = flat[i, keep], reference_points[i, keep]
+            for layer in self.layers:
+                x = layer(x, ref, value[i], depth_prob[i], self.chunk_size)
+            refined.append(flat[i].masked_scatter(keep[:, None], x))
+        out = torch.stack(refined) + flat
+        return out.transpose(1, 2).reshape(volume.shape)
