@@ -216,7 +216,7 @@ def test_ssim_and_photometric_error():
     s = ssim_map(x, y)
     for r, c in [(5, 6), (0, 0), (9, 2)]:
         assert s[0, 1, r, c].item() == pytest.approx(_np_ssim_at(x[0, 1].numpy(), y[0, 1].numpy(), r, c), rel=1e-9)
-    err = photometric_error(y, x)
+    err = photometric_error(y, x, ssim="monodepth2")
     r, c = 4, 7
     dssim = np.mean([np.clip((1 - _np_ssim_at(y[0, k].numpy(), x[0, k].numpy(), r, c)) / 2, 0, 1) for k in range(3)])
     l1 = (y[0, :, r, c] - x[0, :, r, c]).abs().mean().item()

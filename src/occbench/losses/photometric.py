@@ -1,7 +1,8 @@
 """Self-supervised photometric losses in Monodepth2's conventions (re-derived, not copied).
 
 SSIM uses a ``window×window`` box (uniform) kernel on reflection-padded inputs, as Monodepth2's ``SSIM``
-layer does with 3×3 windows; here the default window is 7×7, as the thesis states.
+layer does with 3×3 windows; here the default window is 7×7, as the thesis states (§2.6.2). The SSIM loss is
+the thesis' ``1 − SSIM`` (§2.6.2) or Monodepth2's ``(1 − SSIM) / 2`` (``SSIM_LOSSES``).
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ import torch.nn.functional as F
 
 _C1 = 0.01**2
 _C2 = 0.03**2
+SSIM_LOSSES = ("thesis", "monodepth2")
+REDUCTIONS = ("supervised", "all")
 
 
 def _check_images(*images: torch.Tensor) -> None:
@@ -58,27 +61,36 @@ def ssim_map(x: torch.Tensor, y: torch.Tensor, window: int = 7) -> torch.Tensor:
 
 
 def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0.85,
-                      window: int = 7) -> torch.Tensor:
-    """Monodepth2's reprojection error ``α·(1 − SSIM)/2 + (1 − α)·|pred − target|``, channel means.
+                      window: int = 7, ssim: str = "thesis") -> torch.Tensor:
+    """Reprojection error ``α·L_SSIM + (1 − α)·|pred − target|``, channel means (the thesis' ``L_warp``, §4.2.2).
 
-    The SSIM term is clamped to ``[0, 1]`` per channel as Monodepth2 does.
+    ``ssim="thesis"``: ``L_SSIM = 1 − SSIM`` (§2.6.2), clamped to its range ``[0, 2]``; ``"monodepth2"``:
+    ``(1 − SSIM) / 2`` clamped to ``[0, 1]``, as Monodepth2's ``SSIM`` layer returns it. The thesis' form
+    weighs the structural term twice as much against the L1 term.
 
     Args:
         pred: ``[B, 3, H, W]``.
         target: ``[B, 3, H, W]``.
+        alpha: the weight λ of the SSIM term (0.85, §4.2.2).
+        window: SSIM window (7, §2.6.2).
+        ssim: ``thesis`` | ``monodepth2``.
 
     Returns:
         ``[B, 1, H, W]``.
     """
     _check_images(pred, target)
-    dssim = ((1.0 - ssim_map(pred, target, window)) / 2.0).clamp(0.0, 1.0).mean(1, keepdim=True)
+    if ssim not in SSIM_LOSSES:
+        raise ValueError(f"ssim must be one of {SSIM_LOSSES}, got {ssim!r}")
+    dissimilarity = 1.0 - ssim_map(pred, target, window)
+    dssim = dissimilarity.clamp(0.0, 2.0) if ssim == "thesis" else (dissimilarity / 2.0).clamp(0.0, 1.0)
     l1 = (pred - target).abs().mean(1, keepdim=True)
-    return alpha * dssim + (1.0 - alpha) * l1
+    return alpha * dssim.mean(1, keepdim=True) + (1.0 - alpha) * l1
 
 
 def reprojection_loss(target: torch.Tensor, warped: list[torch.Tensor], sources: list[torch.Tensor],
                       valid: list[torch.Tensor], automask: bool = True, noise: float = 1e-5,
-                      seed: int | None = 0, window: int = 7) -> tuple[torch.Tensor, torch.Tensor]:
+                      seed: int | None = 0, window: int = 7, ssim: str = "thesis",
+                      reduction: str = "supervised") -> tuple[torch.Tensor, torch.Tensor]:
     """Per-pixel minimum reprojection loss over source frames, with Monodepth2's auto-masking.
 
     Each source's error is :func:`photometric_error` of its warp against the target; an invalid warp
@@ -86,19 +98,26 @@ def reprojection_loss(target: torch.Tensor, warped: list[torch.Tensor], sources:
     identity errors of the *un-warped* sources compete too (plus ``noise·N(0,1)`` to break ties, drawn
     from a generator seeded with ``seed`` so runs are repeatable; ``seed=None`` uses the global RNG and
     ``noise=0`` disables it): a pixel is supervised only where some valid warp beats every identity
-    error, i.e. it moves relative to the camera. The loss is the mean of the minimum warp error over the
-    supervised pixels (Monodepth2 averages over all pixels, with identity errors that carry no gradient
-    at the masked ones; the gradient differs only by a constant factor).
+    error, i.e. it moves relative to the camera.
+
+    ``reduction="supervised"``: the mean of the minimum warp error over the supervised pixels (the thesis,
+    §4.2.2: masked pixels' loss "is not counted"); ``"all"``: its sum over the supervised pixels divided by
+    every pixel, Monodepth2's normalisation (Monodepth2 averages the minimum over all pixels, where the
+    masked ones hold identity errors without gradient: the same gradient, a value lower by those errors).
 
     Args:
         target: ``[B, 3, H, W]`` target frame.
         warped: list of ``[B, 3, H, W]``, each source warped into the target view.
         sources: list of ``[B, 3, H, W]`` un-warped source frames (same order).
         valid: list of ``[B, 1, H, W]`` bool masks of valid warps.
+        ssim: the SSIM loss of :func:`photometric_error`.
+        reduction: ``supervised`` | ``all``.
 
     Returns:
         ``(loss, mask)``: scalar loss and ``[B, 1, H, W]`` bool mask of supervised pixels.
     """
+    if reduction not in REDUCTIONS:
+        raise ValueError(f"reduction must be one of {REDUCTIONS}, got {reduction!r}")
     if not warped or len(warped) != len(sources) or len(warped) != len(valid):
         raise ValueError(f"warped, sources and valid must be non-empty lists of equal length, got "
                          f"{len(warped)}, {len(sources)}, {len(valid)}")
@@ -107,13 +126,14 @@ def reprojection_loss(target: torch.Tensor, warped: list[torch.Tensor], sources:
     for v in valid:
         if v.shape != (b, 1, h, w):
             raise ValueError(f"valid masks must be [{b},1,{h},{w}], got {tuple(v.shape)}")
-    errors = torch.cat([photometric_error(p, target, window=window) for p in warped], dim=1)
+    errors = torch.cat([photometric_error(p, target, window=window, ssim=ssim) for p in warped], dim=1)
     errors = torch.where(torch.cat(valid, dim=1).bool(), errors, torch.full_like(errors, float("inf")))
     best, _ = errors.min(dim=1, keepdim=True)
     supervised = torch.isfinite(best)
     if automask:
         with torch.no_grad():
-            identity = torch.cat([photometric_error(s, target, window=window) for s in sources], dim=1)
+            identity = torch.cat([photometric_error(s, target, window=window, ssim=ssim) for s in sources],
+                                 dim=1)
             if noise > 0:
                 generator = None
                 if seed is not None:
@@ -121,8 +141,8 @@ def reprojection_loss(target: torch.Tensor, warped: list[torch.Tensor], sources:
                 identity = identity + noise * torch.randn(identity.shape, generator=generator,
                                                           device=identity.device, dtype=identity.dtype)
             supervised = supervised & (best < identity.min(dim=1, keepdim=True).values)
-    loss = torch.where(supervised, best, torch.zeros_like(best)).sum() / supervised.sum().clamp(min=1)
-    return loss, supervised
+    count = supervised.sum().clamp(min=1) if reduction == "supervised" else supervised.numel()
+    return torch.where(supervised, best, torch.zeros_like(best)).sum() / count, supervised
 
 
 def edge_aware_smoothness(depth: torch.Tensor, img: torch.Tensor, min_depth: float = 1e-3) -> torch.Tensor:
