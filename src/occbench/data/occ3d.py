@@ -1,6 +1,6 @@
 """Occ3D-nuScenes occupancy: ``data=occ3d_nuscenes``.
 
-Layout (``shared/reference/datasets_metrics.md`` §3–4; ``root`` is the nuScenes data root)::
+Layout (``docs/datasets.md``; ``root`` is the nuScenes data root)::
 
     <root>/v1.0-trainval/*.json                   nuScenes tables (read once with nuscenes-devkit, then cached)
     <root>/samples/CAM_*/...jpg                   six cameras, 1600×900
@@ -45,6 +45,7 @@ from occbench.data.real import (
 from occbench.data.semantickitti import RecordDataset
 from occbench.errors import DataError
 from occbench.geometry.grid import GridSpec
+from occbench.utils.checkpoint import load_checkpoint
 
 log = logging.getLogger("occbench.data")
 
@@ -318,18 +319,34 @@ class Occ3DReader:
         return frozenset(keys)
 
 
+# GaussTR's prompt bank (``ckpts/text_proto_embeds_clip.pth``): one CLIP embedding per prompt, as columns.
+GAUSSTR_PROMPT_COUNT = 21
+
+
 def load_text_embeddings(path: str | Path) -> torch.Tensor:
-    """Class text embeddings ``[C, D]`` from a ``.npy`` or a torch file (``.pt``/``.pth``)."""
-    path = require_file(path, "class text embeddings [C, D] (.npy or .pt)")
+    """Zero-shot text embeddings ``[P, D]`` from a ``.npy`` or a torch file (``.pt``/``.pth``).
+
+    Accepted: one row per Occ3D class (``[18, D]``), GaussTR's prompt bank as it publishes it (``[D, 21]``:
+    ``hustvl/GaussTR`` ``gausstr_head.py`` L156 multiplies features by it; returned transposed) or the bank
+    as rows (``[21, D]``). The prompt order is GaussTR's (``occbench.stages.occ_eval.GAUSSTR_PROMPTS``).
+    """
+    expected = (f"[{OCC3D_NUSCENES.num_classes}, D] class embeddings, or GaussTR's prompt bank "
+                f"[D, {GAUSSTR_PROMPT_COUNT}] (or [{GAUSSTR_PROMPT_COUNT}, D])")
+    path = require_file(path, f"text embeddings: {expected} (.npy or .pt)")
     if path.suffix == ".npy":
-        embeddings = torch.from_numpy(read_npy(path, "class text embeddings [C, D]", ndim=2))
+        embeddings = torch.from_numpy(read_npy(path, f"text embeddings {expected}", ndim=2))
     else:
-        embeddings = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(embeddings, torch.Tensor) or embeddings.dim() != 2 \
-            or embeddings.shape[0] != OCC3D_NUSCENES.num_classes:
+        embeddings = load_checkpoint(path, "data.text_embeddings", f"a tensor of {expected}")
+    if not isinstance(embeddings, torch.Tensor) or embeddings.dim() != 2:
         shape = tuple(embeddings.shape) if isinstance(embeddings, torch.Tensor) else type(embeddings).__name__
-        raise DataError(f"{path}: text embeddings of shape {shape}, expected [{OCC3D_NUSCENES.num_classes}, D]")
-    return embeddings.float()
+        raise DataError(f"{path}: text embeddings of shape {shape}, expected {expected}")
+    rows, cols = embeddings.shape
+    if rows in (OCC3D_NUSCENES.num_classes, GAUSSTR_PROMPT_COUNT) and cols not in (OCC3D_NUSCENES.num_classes,
+                                                                                  GAUSSTR_PROMPT_COUNT):
+        return embeddings.float()
+    if cols == GAUSSTR_PROMPT_COUNT and rows not in (OCC3D_NUSCENES.num_classes, GAUSSTR_PROMPT_COUNT):
+        return embeddings.T.float().contiguous()
+    raise DataError(f"{path}: text embeddings of shape {tuple(embeddings.shape)}, expected {expected}")
 
 
 class Occ3DDataModule(RealDataModule):
@@ -343,19 +360,21 @@ class Occ3DDataModule(RealDataModule):
         teacher_feat_root, depth_root: precomputed FeatUp features / Metric3D depth (``<stem>.npy``) or ``None``.
         lidar: project LIDAR_TOP into ``lidar_depth``.
         temporal: provide the previous/next keyframes (``img_prev``, ``img_next`` and their poses).
-        text_embeddings: optional ``[18, D]`` class embeddings file for zero-shot classification.
+        text_embeddings: optional zero-shot text embeddings file (:func:`load_text_embeddings`).
+        train_fraction, train_subset_seed: a seeded random share of the training scenes (``RealDataModule``).
         splits: split → devkit split name or scene list; test_on, batch_size, num_workers, cache_dir, validate:
             see ``RealDataModule``.
     """
 
     name = "occ3d_nuscenes"
+    scene_key = "scene"
 
     def __init__(self, root: str, version: str = "v1.0-trainval", gts_dir: str | None = None,
                  image_size: tuple[int, int] = (432, 768), teacher_feat_root: str | None = None,
                  depth_root: str | None = None, lidar: bool = True, temporal: bool = True,
                  text_embeddings: str | None = None, splits: dict[str, Any] | None = None, test_on: str = "val",
                  batch_size: int = 1, num_workers: int = 0, cache_dir: str | None = None,
-                 validate: bool = True, train_fraction: float = 1.0) -> None:
+                 validate: bool = True, train_fraction: float = 1.0, train_subset_seed: int = 0) -> None:
         self.version = version
         self.gts_dir = Path(gts_dir) if gts_dir else Path(root) / "gts"
         self.text_embeddings_path = text_embeddings
@@ -363,7 +382,8 @@ class Occ3DDataModule(RealDataModule):
                                   temporal)
         splits = splits or {"train": "train", "val": "val", "test": "test"}
         splits = {k: v if isinstance(v, str) else [str(s) for s in v] for k, v in splits.items()}
-        super().__init__(root, splits, test_on, batch_size, num_workers, cache_dir, validate, train_fraction)
+        super().__init__(root, splits, test_on, batch_size, num_workers, cache_dir, validate, train_fraction,
+                         train_subset_seed)
 
     def index_signature(self, split: str) -> dict:
         return {**super().index_signature(split), "version": self.version, "gts_dir": str(self.gts_dir.resolve())}

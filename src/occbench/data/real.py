@@ -261,9 +261,15 @@ class RealDataModule(L.LightningDataModule):
 
     A subclass provides ``name``, ``problems(deep)`` (everything wrong with the tree, as lines),
     ``build_index(split)`` (the JSON-able list of sample records of a split), ``make_dataset(split, records)``,
-    ``label_counts(record)`` (for class frequencies) and ``info``. The base caches indices and class
-    frequencies under ``cache_dir`` (default ``<root>/.occbench``), builds the dataloaders with the shared
-    collate, and fails fast in the constructor with one line when the tree is incomplete.
+    ``label_counts(record)`` (for class frequencies), ``info`` and ``scene_key`` (the record entry naming
+    the scene or sequence a sample belongs to). The base caches indices and class frequencies under
+    ``cache_dir`` (default ``<root>/.occbench``), builds the dataloaders with the shared collate, and fails
+    fast in the constructor with one line when the tree is incomplete.
+
+    With ``train_fraction < 1`` the training split keeps the samples of a seeded random subset of whole
+    scenes, ``round(train_fraction · scenes)`` of them (at least one), drawn with ``train_subset_seed``
+    (independent of the training seed): frames of one scene are near duplicates, so a share of the frames
+    would see every scene. :attr:`train_subset` says which scenes were kept.
 
     Args:
         root: dataset root folder.
@@ -272,15 +278,19 @@ class RealDataModule(L.LightningDataModule):
         batch_size, num_workers: dataloader settings (validation/test use the same batch size).
         cache_dir: where the index and class frequencies are cached (``None``: ``<root>/.occbench``).
         validate: check the tree in the constructor (``occbench.prepare`` turns it off to list every problem).
+        train_fraction: share of the training scenes used (the thesis tunes semantics on half).
+        train_subset_seed: seed of the scene subset ``train_fraction < 1`` keeps.
     """
 
     name: str = "real"
+    scene_key: str = "sequence"
 
     def __init__(self, root: str, splits: dict[str, Any], test_on: str = "val", batch_size: int = 1,
                  num_workers: int = 0, cache_dir: str | None = None, validate: bool = True,
-                 train_fraction: float = 1.0) -> None:
+                 train_fraction: float = 1.0, train_subset_seed: int = 0) -> None:
         super().__init__()
         self.train_fraction = check_train_fraction(train_fraction)
+        self.train_subset_seed = int(train_subset_seed)
         if test_on not in SPLITS:
             raise DataError(f"data.test_on={test_on!r}: expected one of {SPLITS}")
         missing = [s for s in SPLITS if s not in splits]
@@ -375,11 +385,42 @@ class RealDataModule(L.LightningDataModule):
                 return np.array(stats["class_frequencies"], dtype=np.float64)
         return None
 
+    def subset_scenes(self, records: list[dict]) -> list[str]:
+        """The training scenes ``train_fraction`` keeps, in index order: a seeded random choice of
+        ``round(train_fraction · scenes)`` (at least one) of the scenes of ``records``."""
+        scenes = list(dict.fromkeys(str(r[self.scene_key]) for r in records))
+        count = max(1, round(len(scenes) * self.train_fraction))
+        order = torch.randperm(len(scenes), generator=torch.Generator().manual_seed(self.train_subset_seed))
+        chosen = set(order[:count].tolist())
+        return [scene for i, scene in enumerate(scenes) if i in chosen]
+
+    def train_records(self) -> list[dict]:
+        """The training samples used: the whole split, or those of :meth:`subset_scenes`."""
+        records = self.index("train")
+        if self.train_fraction >= 1.0:
+            return records
+        kept = set(self.subset_scenes(records))
+        return [r for r in records if str(r[self.scene_key]) in kept]
+
+    @property
+    def train_subset(self) -> dict | None:
+        """What part of the training split is used, JSON-able for the run's outputs; ``None`` = all of it.
+
+        ``{"fraction", "seed", "unit": "scene", "scenes": [kept scene names], "samples": kept samples,
+        "total_scenes", "total_samples"}``.
+        """
+        if self.train_fraction >= 1.0:
+            return None
+        records = self.index("train")
+        scenes = self.subset_scenes(records)
+        kept = set(scenes)
+        return {"fraction": self.train_fraction, "seed": self.train_subset_seed, "unit": "scene",
+                "scenes": scenes, "samples": sum(str(r[self.scene_key]) in kept for r in records),
+                "total_scenes": len({str(r[self.scene_key]) for r in records}), "total_samples": len(records)}
+
     def dataset(self, split: str) -> Dataset:
         if split not in self._datasets:
-            records = self.index(split)
-            if split == "train" and self.train_fraction < 1.0:
-                records = records[: max(1, round(len(records) * self.train_fraction))]
+            records = self.train_records() if split == "train" else self.index(split)
             self._datasets[split] = self.make_dataset(split, records)
         return self._datasets[split]
 
