@@ -28,10 +28,9 @@ def pretrained(tmp_path):
 
 
 def density_and_labels(stage: SemanticTuningStage, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
-    torch.manual_seed(1)  # the same random reference points every call
+    stage.eval()  # evaluation seeds each sample's reference points: the same points every call
     with torch.no_grad():
         density, _ = stage.voxelize(batch)
-        torch.manual_seed(1)
         labels = stage.predict_labels(batch)
     return density, labels
 

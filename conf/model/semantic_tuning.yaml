@@ -1,4 +1,4 @@
-# Semantic tuning of a frozen Gaussian pre-training checkpoint (seed 001 §4.2.5, table 8).
+# Semantic tuning of a frozen Gaussian pre-training checkpoint (the thesis §4.2.5, table 8).
 _target_: occbench.stages.semantic_tuning.SemanticTuningStage
 pretrained_ckpt: ???              # checkpoint of a gaussian_pretrain run
 unfreeze_feature_head: false      # "U": also train the last decoder layer's feature head
@@ -7,6 +7,7 @@ num_layers: 2
 lovasz_weight: 0.5
 class_weighting: true
 density_threshold: null           # null = the pre-training run's
+effective_batch: ${scale.gauss.effective_batch}   # devices × accumulated batches × batch size, checked (null: any)
 optim:
   lr: ${scale.gauss.tuning_lr}
   weight_decay: ${scale.gauss.weight_decay}

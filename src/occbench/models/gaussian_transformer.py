@@ -1,15 +1,22 @@
 """GaussTR-style multi-view Gaussian transformer: per-view queries decoded into 3D Gaussians.
 
-Structure (``shared/reference/peers_models.md`` §1.2, seed 001 §4.1–4.2): a 256-d multi-level memory per
-view (a ViTDet simple pyramid on precomputed teacher maps, or a ResNet + FPN), learned queries per view with
-uniform random 2D reference points drawn anew every forward pass, decoder layers of multi-scale deformable
+Structure (the thesis §4.1; ``hustvl/GaussTR`` ``gausstr/models/``, see ``docs/gaussian.md``): a 256-d
+multi-level memory per view (a ViTDet simple pyramid on precomputed teacher maps, or a ResNet + FPN), learned
+queries per view with uniform random 2D reference points, decoder layers of multi-scale deformable
 cross-attention within the view → self-attention → FFN (post-norm), and after every layer a Gaussian head
 whose 2D offset refines the reference point in inverse-sigmoid space.
+
+Reference points are drawn from the global RNG while training (anew every forward pass, as GaussTR's
+``pre_decoder``) and, in evaluation, from a generator seeded by each sample's identity
+(:func:`sample_seed`), so that one checkpoint gives one prediction per sample whatever the global RNG
+state, batch size or sample order.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -25,6 +32,31 @@ from occbench.nn.necks import FPN
 
 FEATURE_INPUTS = ("teacher", "resnet", "distilled")
 GAUSSIAN_DEPTHS = ("teacher", "mlp")
+DECODER_VARIANTS = ("occbench", "gausstr")
+# mmcv's MultiScaleDeformableAttention default, which GaussTR's config leaves in place.
+GAUSSTR_CROSS_ATTN_DROPOUT = 0.1
+
+
+def sample_seed(meta: Mapping) -> int:
+    """A stable 63-bit seed from a sample's identity: its ``dataset``, ``sequence`` and ``frame_id``.
+
+    BLAKE2b of the three values (Python's ``hash`` of a string changes with every process).
+    """
+    key = "\x1f".join(str(meta.get(name, "")) for name in ("dataset", "sequence", "frame_id"))
+    return int.from_bytes(hashlib.blake2b(key.encode(), digest_size=8).digest(), "little") >> 1
+
+
+def per_sample_reference_points(metas: Sequence[Mapping], views: int, queries: int) -> torch.Tensor:
+    """Uniform reference points ``[B·V, Q, 2]`` (float32, CPU), each sample's from its own :func:`sample_seed`.
+
+    Args:
+        metas: the batch's ``meta`` list (one dict per sample).
+        views: cameras per sample ``V``.
+        queries: queries per view ``Q``.
+    """
+    points = [torch.rand(views, queries, 2, generator=torch.Generator().manual_seed(sample_seed(meta)))
+              for meta in metas]
+    return torch.cat(points)
 
 
 @dataclass
@@ -121,10 +153,14 @@ def sine_embedding_2d(points: torch.Tensor, dim: int, temperature: float = 10000
 
 
 class DecoderLayer(nn.Module):
-    """Deformable cross-attention within the view → self-attention → FFN, each with residual + LayerNorm."""
+    """Deformable cross-attention within the view → self-attention → FFN, each with residual + LayerNorm.
+
+    ``cross_attn_dropout`` drops the cross-attention output before its residual (mmcv's deformable
+    attention does so with 0.1); ``dropout`` acts on the self-attention and the FFN.
+    """
 
     def __init__(self, embed_dim: int, num_heads: int, num_levels: int, num_points: int, ffn_dim: int,
-                 dropout: float = 0.0) -> None:
+                 dropout: float = 0.0, cross_attn_dropout: float = 0.0) -> None:
         super().__init__()
         self.cross_attn = MSDeformAttn2D(embed_dim, num_heads, num_levels, num_points)
         self.self_attn = nn.MultiheadAttention(embed_dim, num_heads, dropout=dropout, batch_first=True)
@@ -132,6 +168,7 @@ class DecoderLayer(nn.Module):
                                  nn.Linear(ffn_dim, embed_dim))
         self.norms = nn.ModuleList(nn.LayerNorm(embed_dim) for _ in range(3))
         self.dropout = nn.Dropout(dropout)
+        self.cross_dropout = nn.Dropout(cross_attn_dropout)
 
     def forward(self, query: torch.Tensor, query_pos: torch.Tensor, reference_points: torch.Tensor,
                 value: torch.Tensor, spatial_shapes: torch.Tensor, level_start_index: torch.Tensor) -> torch.Tensor:
@@ -139,7 +176,7 @@ class DecoderLayer(nn.Module):
         levels = spatial_shapes.shape[0]
         ref = reference_points[:, :, None, :].expand(-1, -1, levels, -1)
         attended = self.cross_attn(query + query_pos, ref, value, spatial_shapes, level_start_index)
-        query = self.norms[0](query + self.dropout(attended))
+        query = self.norms[0](query + self.cross_dropout(attended))
         qk = query + query_pos
         query = self.norms[1](query + self.dropout(self.self_attn(qk, qk, query, need_weights=False)[0]))
         return self.norms[2](query + self.dropout(self.ffn(query)))
@@ -174,8 +211,8 @@ class GaussianTransformer(nn.Module):
         num_points: deformable sampling points per head and level (4).
         ffn_dim: FFN hidden width (2048).
         feature_dim: Gaussian feature size (512 for teacher supervision, 64 for ResNet supervision).
-        gaussian_depth: ``teacher`` (sample the input depth map, clamp ``max_depth``, multiply by exp(Δz)) or
-            ``mlp`` (a depth head on the queries, sigmoid-mapped to ``depth_range`` in log-depth).
+        gaussian_depth: ``teacher`` (sample the input depth map, clamped at ``max_depth``, then a depth residual
+            Δz) or ``mlp`` (a depth head on the queries, sigmoid-mapped to ``depth_range`` in log-depth).
         max_depth: clamp of the sampled teacher depth (51.2 m).
         depth_range: ``(min, max)`` metres of the depth MLP's output.
         scale_range: sigmoid range of the scale multipliers (1, 16).
@@ -183,6 +220,19 @@ class GaussianTransformer(nn.Module):
         scale_reference_width: image width (px) at which ``scale_base_px`` holds: GaussTR divides by f_x of
             the original 1600-px nuScenes intrinsics, so σ = s · d · 7.5 · W / (1600 · f_x) at width W.
         max_scale_factor: multiplies every scale (0.625 in the thesis' table 7).
+        dropout: dropout of the self-attention and FFN (0 in GaussTR).
+        decoder_variant: ``occbench`` or ``gausstr``, which differ in four details (``docs/gaussian.md``):
+
+            - ``occbench``: each layer's head offsets the reference point once, and that point is the next
+              layer's reference; teacher depth ``d = clamp(sampled, 1e-3, max_depth) · exp(Δz)`` (border
+              padding); scales from ``d``; no dropout in cross-attention.
+            - ``gausstr`` (``hustvl/GaussTR`` at 9ddd19d): the decoder refines the reference point with the
+              head's regression MLP on the raw layer output (``gausstr_decoder.py`` L178–183), the heads read
+              a final LayerNorm shared by all layers (L96, L186) and offset the refined point again
+              (``gausstr_head.py`` L131–134); teacher depth ``d = sampled · (1 + Δz)`` of the map clamped at
+              ``max_depth`` with zero padding (L135–142); scales from the sampled depth (L147–148); 0.1
+              dropout on the cross-attention output (mmcv's default). With the depth MLP (not in GaussTR)
+              the MLP's depth places the Gaussians and sets their scales in both variants.
     """
 
     def __init__(self, embed_dim: int = 256, queries_per_view: int = 300, num_layers: int = 3, num_heads: int = 8,
@@ -190,23 +240,33 @@ class GaussianTransformer(nn.Module):
                  gaussian_depth: str = "teacher", max_depth: float = 51.2,
                  depth_range: tuple[float, float] = (0.5, 51.2), scale_range: tuple[float, float] = (1.0, 16.0),
                  scale_base_px: float = 7.5, scale_reference_width: float = 1600.0,
-                 max_scale_factor: float = 1.0, dropout: float = 0.0) -> None:
+                 max_scale_factor: float = 1.0, dropout: float = 0.0, decoder_variant: str = "occbench") -> None:
         super().__init__()
         if gaussian_depth not in GAUSSIAN_DEPTHS:
             raise ValueError(f"gaussian_depth must be one of {GAUSSIAN_DEPTHS}, got {gaussian_depth!r}")
+        if decoder_variant not in DECODER_VARIANTS:
+            raise ValueError(f"decoder_variant must be one of {DECODER_VARIANTS}, got {decoder_variant!r}")
+        if not 0 < depth_range[0] < depth_range[1]:
+            raise ValueError(f"depth_range must be (min, max) with 0 < min < max, got {tuple(depth_range)}")
         self.embed_dim, self.queries_per_view = embed_dim, queries_per_view
         self.gaussian_depth, self.max_depth = gaussian_depth, float(max_depth)
+        self.decoder_variant = decoder_variant
         self.depth_range = (float(depth_range[0]), float(depth_range[1]))
         self.scale_range = (float(scale_range[0]), float(scale_range[1]))
         self.scale_unit = float(scale_base_px) / float(scale_reference_width) * float(max_scale_factor)
+        gausstr = decoder_variant == "gausstr"
         self.query_embed = nn.Embedding(queries_per_view, embed_dim)
         self.pos_mlp = MLP(embed_dim, embed_dim, embed_dim)
-        self.layers = nn.ModuleList(DecoderLayer(embed_dim, num_heads, num_levels, num_points, ffn_dim, dropout)
-                                    for _ in range(num_layers))
+        self.layers = nn.ModuleList(
+            DecoderLayer(embed_dim, num_heads, num_levels, num_points, ffn_dim, dropout,
+                         GAUSSTR_CROSS_ATTN_DROPOUT if gausstr else 0.0)
+            for _ in range(num_layers))
+        self.final_norm = nn.LayerNorm(embed_dim) if gausstr else None
         self.heads = nn.ModuleList(GaussianHead(embed_dim, feature_dim, gaussian_depth) for _ in range(num_layers))
 
     def forward(self, memory: list[torch.Tensor], K: torch.Tensor, cam_from_ego: torch.Tensor,
-                image_size: tuple[int, int], depth: torch.Tensor | None = None) -> list[Gaussians]:
+                image_size: tuple[int, int], depth: torch.Tensor | None = None,
+                reference_points: torch.Tensor | None = None) -> list[Gaussians]:
         """Decode Gaussians.
 
         Args:
@@ -215,6 +275,8 @@ class GaussianTransformer(nn.Module):
             cam_from_ego: ``[B, V, 4, 4]``.
             image_size: ``(H, W)`` the reference points are scaled to.
             depth: ``[B, V, H', W']`` metric depth, required for ``gaussian_depth="teacher"`` (any H', W').
+            reference_points: ``[B·V, Q, 2]`` initial reference points in ``[0, 1]``; ``None`` draws them
+                uniformly from the global RNG.
 
         Returns:
             One :class:`Gaussians` per decoder layer (``N = V · queries_per_view``).
@@ -235,15 +297,51 @@ class GaussianTransformer(nn.Module):
 
         bv, q = batch * views, self.queries_per_view
         query = self.query_embed.weight[None].expand(bv, -1, -1)
-        reference = torch.rand(bv, q, 2, device=K.device, dtype=value.dtype)
+        if reference_points is None:
+            reference = torch.rand(bv, q, 2, device=K.device, dtype=value.dtype)
+        elif reference_points.shape != (bv, q, 2):
+            raise ValueError(f"reference_points must be [B·V={bv}, Q={q}, 2], got {tuple(reference_points.shape)}")
+        else:
+            reference = reference_points.to(device=K.device, dtype=value.dtype)
         outputs = []
         for layer, head in zip(self.layers, self.heads, strict=True):
             query_pos = self.pos_mlp(sine_embedding_2d(reference, self.embed_dim))
             query = layer(query, query_pos, reference, value, spatial_shapes, level_start_index)
-            gaussians, refined = self._gaussians(head, query, reference, K, cam_from_ego, image_size, depth)
+            if self.final_norm is None:
+                gaussians, refined = self._gaussians(head, query, reference, K, cam_from_ego, image_size, depth)
+                reference = refined.detach()
+            else:
+                reference = offset_points(head.regress(query)[..., :2], reference).detach()
+                gaussians, _ = self._gaussians(head, self.final_norm(query), reference, K, cam_from_ego,
+                                               image_size, depth)
             outputs.append(gaussians)
-            reference = refined.detach()
         return outputs
+
+    def _depth(self, head: GaussianHead, query: torch.Tensor, delta: torch.Tensor, uv: torch.Tensor,
+               depth: torch.Tensor | None, batch: int, views: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Camera depth ``[BV, Q]`` of every Gaussian and the depth its scale is proportional to."""
+        if self.gaussian_depth == "mlp":
+            # Sigmoid in log-depth: equal relative resolution near and far; the start is the geometric mean
+            # of the range (5.3 m for (0.5, 56.8)).
+            low, high = math.log(self.depth_range[0]), math.log(self.depth_range[1])
+            d = torch.exp(low + (high - low) * torch.sigmoid(head.depth(query)[..., 0]))
+            return d, d
+        grid = (uv * 2 - 1)[:, :, None, :]
+        maps = depth.reshape(batch * views, 1, *depth.shape[-2:]).to(uv.dtype)
+        # A missing depth (0: sky in the synthetic stand-in) lies beyond the limit, where a dense Metric3D map's
+        # far sky is clamped; GaussTR's maps have no missing pixels.
+        maps = torch.where(maps > 0, maps, torch.full_like(maps, self.max_depth))
+        if self.decoder_variant == "gausstr":
+            sampled = F.grid_sample(maps.clamp(max=self.max_depth), grid, mode="bilinear", padding_mode="zeros",
+                                    align_corners=False)[:, 0, :, 0]
+            return sampled * (1 + delta[..., 2]), sampled
+        sampled = F.grid_sample(maps, grid, mode="bilinear", padding_mode="border", align_corners=False)[:, 0, :, 0]
+        # exp(Δz) equals GaussTR's (1 + Δz) to first order but can never reach zero or flip sign, which on
+        # small data collapses Gaussians onto the camera for good.
+        d = sampled.clamp(1e-3, self.max_depth) * torch.exp(delta[..., 2])
+        # The depth keeps its gradient through the scales: detached, moving a Gaussian closer would enlarge
+        # its footprint and raise accumulated depth, a feedback that collapses every Gaussian onto the camera.
+        return d, d
 
     def _gaussians(self, head: GaussianHead, query: torch.Tensor, reference: torch.Tensor, K: torch.Tensor,
                    cam_from_ego: torch.Tensor, image_size: tuple[int, int],
@@ -251,19 +349,8 @@ class GaussianTransformer(nn.Module):
         batch, views = K.shape[:2]
         height, width = image_size
         delta = head.regress(query)
-        uv = torch.sigmoid(delta[..., :2] + torch.logit(reference.clamp(1e-5, 1 - 1e-5)))  # [BV,Q,2]
-        if self.gaussian_depth == "teacher":
-            grid = (uv * 2 - 1)[:, :, None, :]
-            sampled = F.grid_sample(depth.reshape(batch * views, 1, *depth.shape[-2:]).to(uv.dtype), grid,
-                                    mode="bilinear", padding_mode="border",
-                                    align_corners=False)[:, 0, :, 0]
-            # GaussTR scales the sampled depth by (1 + Δz); exp(Δz) is the same to first order but can never
-            # reach zero or flip sign, which on small data collapses Gaussians onto the camera for good.
-            d = sampled.clamp(1e-3, self.max_depth) * torch.exp(delta[..., 2])
-        else:
-            # Sigmoid in log-depth: equal relative resolution near and far, and a 26-m start for (0.5, 51.2).
-            low, high = math.log(self.depth_range[0]), math.log(self.depth_range[1])
-            d = torch.exp(low + (high - low) * torch.sigmoid(head.depth(query)[..., 0]))
+        uv = offset_points(delta[..., :2], reference)  # [BV,Q,2]
+        d, scale_depth = self._depth(head, query, delta, uv, depth, batch, views)
         pix = uv * torch.tensor([width, height], device=uv.device, dtype=uv.dtype)
         homo = torch.cat([pix, torch.ones_like(pix[..., :1])], dim=-1)  # [BV,Q,3]
         K_flat = K.reshape(-1, 3, 3).to(uv.dtype)
@@ -273,11 +360,9 @@ class GaussianTransformer(nn.Module):
 
         low, high = self.scale_range
         multiplier = low + (high - low) * torch.sigmoid(head.scale(query))
-        # Depth-proportional scales keep a Gaussian's footprint in pixels independent of its depth. The depth
-        # keeps its gradient through the scales: detached, moving a Gaussian closer would enlarge its
-        # footprint and raise accumulated depth, a feedback that collapses every Gaussian onto the camera.
-        unit = d * self.scale_unit * width / K_flat[:, None, 0, 0]
-        scales = (multiplier * unit[..., None]).clamp(min=1e-6)
+        # Depth-proportional scales keep a Gaussian's footprint in pixels independent of its depth.
+        unit = scale_depth * self.scale_unit * width / K_flat[:, None, 0, 0]
+        scales = multiplier * unit.clamp(min=1e-6)[..., None]
         quats = rotation_matrix_to_quaternion(ego_from_cam[:, :3, :3].contiguous())
         quats = quats[:, None, :].expand(-1, means.shape[1], -1)
         opacities = torch.sigmoid(head.opacity(query))[..., 0]
@@ -289,6 +374,12 @@ class GaussianTransformer(nn.Module):
         gaussians = Gaussians(per_sample(means), per_sample(scales), per_sample(quats.contiguous()),
                               per_sample(opacities), per_sample(features), per_sample(d))
         return gaussians, uv
+
+
+def offset_points(delta: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+    """``sigmoid(Δ + logit(reference))``: a 2D offset applied in inverse-sigmoid space (logit clamped at 1e-5,
+    mmdet's ``inverse_sigmoid``). Both ``[..., 2]``."""
+    return torch.sigmoid(delta + torch.logit(reference.clamp(1e-5, 1 - 1e-5)))
 
 
 class GaussianOccupancyNet(nn.Module):
@@ -322,12 +413,16 @@ class GaussianOccupancyNet(nn.Module):
             self.neck = FPN(list(self.backbone.out_channels), embed_dim)
         self.decoder = GaussianTransformer(num_levels=4, **decoder)
 
-    def forward(self, batch: dict) -> tuple[list[Gaussians], list[torch.Tensor] | None]:
+    def forward(self, batch: dict,
+                per_sample_reference: bool | None = None) -> tuple[list[Gaussians], list[torch.Tensor] | None]:
         """Gaussians of every decoder layer from a collated batch.
 
         Args:
             batch: ``img`` ``[B,V,3,H,W]``, ``K``, ``cam_from_ego``, plus ``teacher_feat`` ``[B,V,C,h,w]`` for
-                teacher input and ``depth`` ``[B,V,H,W]`` for teacher-placed Gaussians.
+                teacher input, ``depth`` ``[B,V,H,W]`` for teacher-placed Gaussians and ``meta`` (a list of
+                ``B`` dicts with ``dataset``, ``sequence``, ``frame_id``) for per-sample reference points.
+            per_sample_reference: draw each sample's reference points from its own seeded generator
+                (:func:`per_sample_reference_points`) instead of the global RNG; ``None`` = in eval mode.
 
         Returns:
             The per-layer Gaussians and, for ResNet input, the backbone stages ``[B·V, C_i, H/s_i, W/s_i]``
@@ -346,5 +441,13 @@ class GaussianOccupancyNet(nn.Module):
         else:
             stages = self.backbone(img.flatten(0, 1))
             memory = self.neck(stages)
-        layers = self.decoder(memory, batch["K"], batch["cam_from_ego"], tuple(img.shape[-2:]), batch.get("depth"))
+        reference = None
+        if (not self.training) if per_sample_reference is None else per_sample_reference:
+            metas = batch.get("meta")
+            if not isinstance(metas, list | tuple) or len(metas) != batch_size:
+                raise ValueError("evaluation draws each sample's reference points from its identity: the batch "
+                                 f"needs 'meta', a list of {batch_size} dicts with dataset, sequence, frame_id")
+            reference = per_sample_reference_points(metas, views, self.decoder.queries_per_view)
+        layers = self.decoder(memory, batch["K"], batch["cam_from_ego"], tuple(img.shape[-2:]), batch.get("depth"),
+                              reference)
         return layers, stages

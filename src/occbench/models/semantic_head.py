@@ -1,4 +1,4 @@
-"""MLP semantic head on voxelized Gaussian features (the thesis' semantic tuning, seed 001 §4.2.5)."""
+"""MLP semantic head on voxelized Gaussian features (the thesis' semantic tuning, §4.2.5)."""
 
 from __future__ import annotations
 

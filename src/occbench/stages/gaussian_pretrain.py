@@ -1,4 +1,4 @@
-"""Explicit Gaussian pre-training: GaussTR and the thesis' VFM-free replacements (seed 001 §4).
+"""Explicit Gaussian pre-training: GaussTR and the thesis' VFM-free replacements (the thesis §4).
 
 Every decoder layer's Gaussians (or only the last, ``supervise_layers="last"``) are splatted into all cameras
 of the sample and supervised by:
@@ -8,40 +8,84 @@ of the sample and supervised by:
   maps reduced at 1/16 resolution then bilinearly upsampled, as GaussTR); ``resnet`` — cosine loss against
   each of the four (detached) ResNet stages through four conv adapters, summed; ``none``.
 - depth (``depth_sup``, any combination): ``teacher`` — SILog + 0.2·L1 against the input depth map with
-  pixels at or beyond ``max_depth`` set to 1e-3 (GaussTR); ``warp`` — Monodepth2 photometric reprojection of
-  t−1 and t+1 with the rendered depth (per-pixel minimum, auto-masking); ``smooth`` — edge-aware smoothness
-  of mean-normalised inverse depth; ``lidar`` — L1 or SILog against projected LiDAR returns.
+  pixels at or beyond ``max_depth`` set to 1e-3 (GaussTR); ``warp`` — photometric reprojection of t−1 and
+  t+1 with the rendered depth (per-pixel minimum, auto-masking; the SSIM loss and the mean of
+  ``photometric``); ``smooth`` — edge-aware smoothness of mean-normalised inverse depth; ``lidar`` — L1 or
+  SILog against projected LiDAR returns.
 
 The rendered depth is gsplat's accumulated ``Σ w·z`` throughout. Validation voxelizes the last layer and
-scores Occ3D IoU (and zero-shot mIoU when the features are teacher-aligned and text embeddings exist).
+scores Occ3D IoU (and zero-shot mIoU through a :class:`~occbench.stages.occ_eval.ZeroShotHead` when the
+features are teacher-aligned and text embeddings exist). Evaluation reference points are seeded per sample
+(``GaussianOccupancyNet``), so validation, test, ``occbench.evaluate`` and ``occbench.export`` give one
+checkpoint one prediction per sample. ``docs/gaussian.md`` lists every component with its sources.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import lightning as L
 import torch
 import torch.nn.functional as F
 
 from occbench.data.info import DatasetInfo
+from occbench.errors import ConfigError
 from occbench.gaussians import rasterize
+from occbench.geometry.grid import GridSpec
 from occbench.geometry.warping import inverse_warp
 from occbench.losses.depth import l1_loss, silog_loss
 from occbench.losses.feature import cosine_feature_loss, pca_reduce
-from occbench.losses.photometric import edge_aware_smoothness, reprojection_loss
+from occbench.losses.photometric import REDUCTIONS, SSIM_LOSSES, edge_aware_smoothness, reprojection_loss
 from occbench.metrics import Occ3DMetrics
 from occbench.models.feature_adapters import StageAdapters
 from occbench.models.gaussian_transformer import GaussianOccupancyNet, Gaussians
 from occbench.stages.common import EvaluatedStage, build_optimizer, total_loss
-from occbench.stages.occ_eval import occ3d_scalars, occupancy_labels, voxelize_gaussians, zero_shot_probabilities
+from occbench.stages.occ_eval import GAUSSTR_PROMPTS, ZeroShotHead, occ3d_scalars, occupancy_labels, voxelize_gaussians
 from occbench.utils.checkpoint import load_checkpoint
 
 FEATURE_SUPS = ("teacher", "resnet", "none")
 DEPTH_SUPS = ("teacher", "warp", "smooth", "lidar")
 LIDAR_LOSSES = ("l1", "silog")
 DEFAULT_LOSS_WEIGHTS = {"feature": 5.0, "depth": 1.0, "warp": 1.0, "smooth": 1e-3, "lidar": 1.0}
+DEFAULT_PHOTOMETRIC = {"ssim": "thesis", "reduction": "supervised"}
+DEFAULT_ZERO_SHOT = {"head": "gausstr", "prompt_classes": None, "denoise_threshold": 0.1, "logit_scale": 100.0}
 BACKBONE_PREFIX = "model.backbone."
+
+
+def farthest_corner(grid: GridSpec) -> float:
+    """Distance (m) from the ego origin to the farthest corner of ``grid`` (56.8 m for Occ3D-nuScenes)."""
+    corners = torch.cartesian_prod(*(torch.tensor([lo, hi], dtype=torch.float64)
+                                     for lo, hi in zip(grid.origin, grid.upper, strict=True)))
+    return float(corners.norm(dim=1).max())
+
+
+def optimizer_steps_per_epoch(trainer: L.Trainer) -> int:
+    """Optimiser steps of one epoch, so that the milestones of ``optim`` fall on their epochs.
+
+    From Lightning's estimate over the run, which counts ``accumulate_grad_batches`` and loads the training
+    dataloader: ``trainer.num_training_batches`` is still infinite when ``configure_optimizers`` runs.
+    """
+    steps = trainer.estimated_stepping_batches
+    if not math.isfinite(steps):
+        raise ValueError("the learning-rate milestones need a training dataloader of known length and "
+                         "trainer.max_epochs")
+    return max(1, int(steps) // max(int(trainer.max_epochs or 1), 1))
+
+
+def check_effective_batch(trainer: L.Trainer, expected: int | None) -> None:
+    """Raise a ``ConfigError`` unless devices × nodes × ``accumulate_grad_batches`` × ``data.batch_size`` is
+    ``expected`` (``model.effective_batch``; ``None`` skips the check)."""
+    if expected is None:
+        return
+    batch_size = int(getattr(trainer.datamodule, "batch_size", 1) or 1)
+    accumulate = int(trainer.accumulate_grad_batches)
+    effective = trainer.world_size * accumulate * batch_size
+    if effective != int(expected):
+        raise ConfigError(f"model.effective_batch={expected}: this run's effective batch is {effective} "
+                          f"({trainer.world_size} device(s) × trainer.accumulate_grad_batches={accumulate} × "
+                          f"data.batch_size={batch_size}); set scale.gauss.accumulate_grad_batches to match")
 
 
 def read_checkpoint(path: Path, key: str, expected: str) -> tuple[Mapping | None, Mapping | None]:
@@ -89,7 +133,9 @@ class GaussianPretrainStage(EvaluatedStage):
     Args:
         info: the datamodule's :class:`DatasetInfo` (Occ3D-style: ``free_index`` set).
         feature_input: ``teacher`` | ``resnet`` | ``distilled``.
-        backbone: ``{depth, weights, trainable}`` of the ResNet (``resnet`` / ``distilled`` input).
+        backbone: ``{depth, weights, trainable, allow_moving_target}`` of the ResNet (``resnet`` / ``distilled``
+            input). A trainable ResNet under ``feature_sup=resnet`` is refused unless ``allow_moving_target``:
+            its own stages are the target, which then moves with the network (the thesis §4.2.1 freezes it).
         distilled_ckpt: checkpoint whose ``model.backbone.*`` weights initialise a ``distilled`` backbone.
         gaussians_per_view: queries per camera.
         embed_dim, num_layers, num_heads, num_points, ffn_dim: decoder sizes.
@@ -98,14 +144,22 @@ class GaussianPretrainStage(EvaluatedStage):
         teacher_dim: channels of ``teacher_feat``; ``None`` = the text-embedding dimension of ``info``.
         gaussian_depth: ``teacher`` | ``mlp``.
         max_depth: teacher depth clamp and far-pixel limit (51.2 m).
-        depth_range: output range of the depth MLP (metres).
+        depth_range: output range of the depth MLP (metres); an upper bound ``None`` is the distance to the
+            farthest corner of the dataset's grid (:func:`farthest_corner`).
         scale_range, scale_base_px, scale_reference_width, max_scale_factor: Gaussian scales (see
             :class:`~occbench.models.gaussian_transformer.GaussianTransformer`).
+        decoder_variant: ``occbench`` | ``gausstr`` (see ``GaussianTransformer``).
         feature_sup: ``teacher`` | ``resnet`` | ``none``.
         pca_dim: PCA size of teacher-feature supervision (128; capped at the teacher dimension).
         depth_sup: subset of ``teacher``, ``warp``, ``smooth``, ``lidar``.
         lidar_loss: ``l1`` | ``silog``.
         loss_weights: weights of ``feature``, ``depth`` (teacher), ``warp``, ``smooth`` and ``lidar``.
+        photometric: ``ssim`` (``thesis`` 1 − SSIM | ``monodepth2`` (1 − SSIM)/2) and ``reduction``
+            (``supervised`` | ``all``) of the warping loss (:func:`~occbench.losses.reprojection_loss`).
+        zero_shot: ``head`` (``gausstr`` | ``per_class``), ``prompt_classes`` (the class of each text-embedding
+            row; ``None``: GaussTR's 21 prompts for a 21-row bank, else one row per class), ``denoise_threshold``
+            and ``logit_scale`` (see :class:`~occbench.stages.occ_eval.ZeroShotHead`).
+        effective_batch: devices × accumulated batches × batch size this run must reach (``None``: any).
         supervise_layers: ``all`` (GaussTR) or ``last``.
         render_stride: render at ``1/render_stride`` of the input resolution (1 = GaussTR).
         render_backend: ``auto`` | ``torch`` | ``gsplat``.
@@ -119,22 +173,35 @@ class GaussianPretrainStage(EvaluatedStage):
                  distilled_ckpt: str | None = None, gaussians_per_view: int = 300, embed_dim: int = 256,
                  num_layers: int = 3, num_heads: int = 8, num_points: int = 4, ffn_dim: int = 2048,
                  feature_dim: int | None = None, teacher_dim: int | None = None, gaussian_depth: str = "teacher",
-                 max_depth: float = 51.2, depth_range: Sequence[float] = (0.5, 51.2),
+                 max_depth: float = 51.2, depth_range: Sequence[float | None] = (0.5, None),
                  scale_range: Sequence[float] = (1.0, 16.0), scale_base_px: float = 7.5,
                  scale_reference_width: float = 1600.0, max_scale_factor: float = 1.0,
-                 feature_sup: str = "teacher", pca_dim: int = 128, depth_sup: Sequence[str] = ("teacher",),
-                 lidar_loss: str = "l1", loss_weights: Mapping[str, float] | None = None,
-                 supervise_layers: str = "all", render_stride: int = 1, render_backend: str = "auto",
-                 near_plane: float = 0.1, far_plane: float = 100.0, density_threshold: float = 4e-2,
-                 log_images: bool = True, optim: Mapping | None = None) -> None:
+                 decoder_variant: str = "occbench", feature_sup: str = "teacher", pca_dim: int = 128,
+                 depth_sup: Sequence[str] = ("teacher",), lidar_loss: str = "l1",
+                 loss_weights: Mapping[str, float] | None = None, photometric: Mapping | None = None,
+                 zero_shot: Mapping | None = None, supervise_layers: str = "all", render_stride: int = 1,
+                 render_backend: str = "auto", near_plane: float = 0.1, far_plane: float = 100.0,
+                 density_threshold: float = 4e-2, log_images: bool = True, optim: Mapping | None = None,
+                 effective_batch: int | None = None) -> None:
         super().__init__()
         self.save_hyperparameters(ignore=["info"])
         self.info = info
         if gaussians_per_view < 1:
             raise ValueError(f"model.gaussians_per_view={gaussians_per_view}: at least one Gaussian per view is needed")
         depth_sup = tuple(depth_sup)
+        backbone = dict(backbone or {})
+        trainable = bool(backbone.get("trainable", feature_input != "distilled"))
         self._check_options(info, feature_input, feature_sup, depth_sup, lidar_loss, gaussian_depth,
                             supervise_layers, render_stride)
+        self._check_moving_target(feature_input, feature_sup, trainable,
+                                  bool(backbone.get("allow_moving_target", False)))
+        self.photometric = {**DEFAULT_PHOTOMETRIC, **dict(photometric or {})}
+        if self.photometric["ssim"] not in SSIM_LOSSES or self.photometric["reduction"] not in REDUCTIONS:
+            raise ValueError(f"model.photometric must set ssim in {SSIM_LOSSES} and reduction in {REDUCTIONS}, "
+                             f"got {self.photometric}")
+        depth_range = (float(depth_range[0]),
+                       farthest_corner(info.grid) if depth_range[1] is None else float(depth_range[1]))
+        self.hparams["depth_range"] = list(depth_range)  # resolved, so the checkpoint rebuilds this network
         if teacher_dim is None and info.text_embeddings is not None:
             teacher_dim = int(info.text_embeddings.shape[1])
         needs_teacher_dim = feature_input == "teacher" or feature_sup == "teacher"
@@ -153,7 +220,6 @@ class GaussianPretrainStage(EvaluatedStage):
         self.feature_input, self.feature_sup, self.depth_sup = feature_input, feature_sup, depth_sup
         self.loss_weights = {**DEFAULT_LOSS_WEIGHTS, **dict(loss_weights or {})}
 
-        backbone = dict(backbone or {})
         if feature_input == "distilled":
             if distilled_ckpt is None:
                 raise ValueError("feature_input=distilled needs model.distilled_ckpt (a checkpoint of a "
@@ -162,21 +228,49 @@ class GaussianPretrainStage(EvaluatedStage):
         self.model = GaussianOccupancyNet(
             feature_input, teacher_dim, backbone_depth=int(backbone.get("depth", 50)),
             backbone_weights=None if feature_input == "distilled" else backbone.get("weights"),
-            backbone_trainable=bool(backbone.get("trainable", feature_input != "distilled")),
+            backbone_trainable=trainable,
             embed_dim=embed_dim, queries_per_view=gaussians_per_view, num_layers=num_layers, num_heads=num_heads,
             num_points=num_points, ffn_dim=ffn_dim, feature_dim=self.feature_dim, gaussian_depth=gaussian_depth,
-            max_depth=max_depth, depth_range=tuple(depth_range), scale_range=tuple(scale_range),
+            max_depth=max_depth, depth_range=depth_range, scale_range=tuple(scale_range),
             scale_base_px=scale_base_px, scale_reference_width=scale_reference_width,
-            max_scale_factor=max_scale_factor)
+            max_scale_factor=max_scale_factor, decoder_variant=decoder_variant)
         if feature_input == "distilled":
             self.model.backbone.load_weights(distilled_ckpt, prefix=BACKBONE_PREFIX)
         self.adapters = (StageAdapters(self.feature_dim, list(self.model.backbone.out_channels))
                          if feature_sup == "resnet" else None)
         text = info.text_embeddings
         self.zero_shot = feature_sup == "teacher" and text is not None and text.shape[1] == self.feature_dim
-        self.register_buffer("text_embeddings", text.float().clone() if self.zero_shot else None, persistent=False)
+        self.zero_shot_head = self._zero_shot_head(info, zero_shot) if self.zero_shot else None
         self.metrics = torch.nn.ModuleDict({s: Occ3DMetrics(info.num_classes, info.free_index)
                                             for s in ("val", "test")})
+
+    @staticmethod
+    def _check_moving_target(feature_input: str, feature_sup: str, trainable: bool, allowed: bool) -> None:
+        if feature_sup == "resnet" and feature_input in ("resnet", "distilled") and trainable and not allowed:
+            raise ValueError(
+                "model.backbone.trainable=true with model.feature_sup=resnet trains the ResNet against its own "
+                "stages, a target that moves with the network (the thesis §4.2.1 freezes it): set "
+                "model.backbone.trainable=false, or model.backbone.allow_moving_target=true if this is meant")
+
+    @staticmethod
+    def _zero_shot_head(info: DatasetInfo, options: Mapping | None) -> ZeroShotHead:
+        """The zero-shot head of ``model.zero_shot`` over the dataset's text embeddings ``[P, D]``."""
+        options = {**DEFAULT_ZERO_SHOT, **dict(options or {})}
+        unknown = sorted(set(options) - set(DEFAULT_ZERO_SHOT))
+        if unknown:
+            raise ValueError(f"model.zero_shot: unknown keys {unknown}; expected {sorted(DEFAULT_ZERO_SHOT)}")
+        text, prompt_classes = info.text_embeddings, options["prompt_classes"]
+        if prompt_classes is None:
+            if text.shape[0] == len(GAUSSTR_PROMPTS):
+                prompt_classes = [cls for _, cls in GAUSSTR_PROMPTS]
+            elif text.shape[0] == info.num_classes:
+                prompt_classes = list(info.class_names)
+            else:
+                raise ValueError(f"model.zero_shot.prompt_classes=null: {text.shape[0]} text embeddings are "
+                                 f"neither GaussTR's {len(GAUSSTR_PROMPTS)} prompts nor one per class "
+                                 f"({info.num_classes}); list the class of every embedding")
+        return ZeroShotHead(text, list(prompt_classes), info.class_names, info.free_index, options["head"],
+                            options["denoise_threshold"], options["logit_scale"])
 
     @staticmethod
     def _check_options(info: DatasetInfo, feature_input: str, feature_sup: str, depth_sup: tuple[str, ...],
@@ -331,7 +425,8 @@ class GaussianPretrainStage(EvaluatedStage):
                 warped.append(img)
                 valid.append(ok)
             loss, mask = reprojection_loss(targets["img"], warped, [targets["img_prev"], targets["img_next"]],
-                                           valid, automask=True)
+                                           valid, automask=True, ssim=self.photometric["ssim"],
+                                           reduction=self.photometric["reduction"])
             terms["warp"] = w["warp"] * loss
             outputs.update(warped=warped[0], automask=mask)
         if "smooth" in self.depth_sup:
@@ -361,13 +456,15 @@ class GaussianPretrainStage(EvaluatedStage):
 
     def predict_labels(self, gaussians: Gaussians) -> tuple[torch.Tensor, torch.Tensor]:
         """Occ3D labels ``[B, X, Y, Z]`` (zero-shot classes or binary) and the density ``[B, X, Y, Z]``."""
-        if self.zero_shot:
-            values = zero_shot_probabilities(gaussians.features, self.text_embeddings, self.info.free_index)
-        else:
-            values = gaussians.opacities[..., None]
-        density, voxel_values = voxelize_gaussians(gaussians, values, self.info.grid)
-        scores = voxel_values if self.zero_shot else None
-        return occupancy_labels(density, self.hparams.density_threshold, self.info.free_index, scores), density
+        threshold, free = self.hparams.density_threshold, self.info.free_index
+        if not self.zero_shot:
+            density, _ = voxelize_gaussians(gaussians, gaussians.opacities[..., None], self.info.grid)
+            return occupancy_labels(density, threshold, free), density
+        head = self.zero_shot_head
+        density, voxel_values = voxelize_gaussians(gaussians, head.gaussian_values(gaussians.features),
+                                                   self.info.grid)
+        return occupancy_labels(density, threshold, free, head.class_scores(voxel_values),
+                                head.free_competes), density
 
     @torch.no_grad()
     def predict_voxels(self, batch: dict) -> torch.Tensor:
@@ -434,5 +531,8 @@ class GaussianPretrainStage(EvaluatedStage):
                                                             bev_occupancy(batch["voxel_label"][0], free, colors)),
                          step)
 
+    def on_fit_start(self) -> None:
+        check_effective_batch(self.trainer, self.hparams.effective_batch)
+
     def configure_optimizers(self):
-        return build_optimizer(self.parameters(), self.hparams.optim, self.trainer.num_training_batches)
+        return build_optimizer(self.parameters(), self.hparams.optim, optimizer_steps_per_epoch(self.trainer))

@@ -1,4 +1,4 @@
-"""Semantic tuning of a frozen pre-trained Gaussian model (seed 001 §4.2.5, DESIGN.md §7).
+"""Semantic tuning of a frozen pre-trained Gaussian model (the thesis §4.2.5).
 
 The pre-trained network is loaded from a :class:`GaussianPretrainStage` checkpoint and frozen (always in
 eval mode); only an MLP :class:`SemanticHead` on voxelized Gaussian features is trained, plus, with
@@ -22,7 +22,12 @@ from occbench.metrics import Occ3DMetrics
 from occbench.models.gaussian_transformer import Gaussians
 from occbench.models.semantic_head import SemanticHead
 from occbench.stages.common import EvaluatedStage, build_optimizer, total_loss
-from occbench.stages.gaussian_pretrain import GaussianPretrainStage, read_checkpoint
+from occbench.stages.gaussian_pretrain import (
+    GaussianPretrainStage,
+    check_effective_batch,
+    optimizer_steps_per_epoch,
+    read_checkpoint,
+)
 from occbench.stages.occ_eval import occ3d_scalars, occupancy_labels, voxelize_gaussians
 
 # Pre-training options that only matter for loading external weights: the checkpoint's state dict
@@ -47,12 +52,12 @@ def load_pretrain_hparams(path: str | Path) -> tuple[dict, dict]:
 
 
 def _architecture(hparams: Mapping) -> dict:
-    """Pre-training hyper-parameters with the external-weight options neutralised."""
+    """Pre-training hyper-parameters with the external-weight options neutralised and the backbone frozen
+    (tuning trains none of it, whatever the pre-training did)."""
     hp = {**dict(hparams), **_ARCHITECTURE_ONLY}
     if hp.get("feature_input") == "distilled":
         hp["feature_input"] = "resnet"  # same network; the distilled weights come with the state dict
-        hp["backbone"] = {**dict(hp.get("backbone") or {}), "trainable": False}
-    hp["backbone"] = {**dict(hp.get("backbone") or {}), "weights": None}
+    hp["backbone"] = {**dict(hp.get("backbone") or {}), "weights": None, "trainable": False}
     return hp
 
 
@@ -68,6 +73,7 @@ class SemanticTuningStage(EvaluatedStage):
         class_weighting: weight CE by ``1/ln(f + 0.001)`` of the dataset's class frequencies.
         density_threshold: occupancy threshold; ``None`` = the pre-training run's.
         optim: see :func:`occbench.stages.common.build_optimizer`.
+        effective_batch: devices × accumulated batches × batch size this run must reach (``None``: any).
         pretrain_hparams: filled in automatically from ``pretrained_ckpt`` and saved, so this stage's own
             checkpoints rebuild the network without the pre-training file.
     """
@@ -75,7 +81,8 @@ class SemanticTuningStage(EvaluatedStage):
     def __init__(self, info: DatasetInfo, pretrained_ckpt: str, unfreeze_feature_head: bool = False,
                  hidden_dim: int = 256, num_layers: int = 2, lovasz_weight: float = 0.5,
                  class_weighting: bool = True, density_threshold: float | None = None,
-                 optim: Mapping | None = None, pretrain_hparams: Mapping | None = None) -> None:
+                 optim: Mapping | None = None, pretrain_hparams: Mapping | None = None,
+                 effective_batch: int | None = None) -> None:
         super().__init__()
         state = None
         if pretrain_hparams is None:
@@ -106,8 +113,12 @@ class SemanticTuningStage(EvaluatedStage):
         return self
 
     def gaussians(self, batch: dict) -> Gaussians:
-        """The last decoder layer's Gaussians; gradients only reach the (optionally) unfrozen feature head."""
-        return self.model(batch)[0][-1]
+        """The last decoder layer's Gaussians; gradients only reach the (optionally) unfrozen feature head.
+
+        The frozen network is always in eval mode, so the stage's own mode decides the reference points:
+        random while training, seeded per sample in evaluation.
+        """
+        return self.model(batch, per_sample_reference=not self.training)[0][-1]
 
     def _logits(self, features: torch.Tensor) -> torch.Tensor:
         logits = self.head(features)
@@ -155,5 +166,8 @@ class SemanticTuningStage(EvaluatedStage):
         self.log_dict(occ3d_scalars(values, split, self.info.class_names, self.info.free_index, semantic=True))
         self.metrics[split].reset()
 
+    def on_fit_start(self) -> None:
+        check_effective_batch(self.trainer, self.hparams.effective_batch)
+
     def configure_optimizers(self):
-        return build_optimizer(self.parameters(), self.hparams.optim, self.trainer.num_training_batches)
+        return build_optimizer(self.parameters(), self.hparams.optim, optimizer_steps_per_epoch(self.trainer))
