@@ -1,11 +1,20 @@
-# Gaussian pre-training at the thesis' / GaussTR's settings (432×768 input; seed 001 §4.4).
+# Gaussian pre-training at the thesis' / GaussTR's settings (432×768 input; the thesis §4.4).
 max_epochs: 24
+# §4.4 trains 24 epochs and reports the best-IoU epoch ("early stopping"): nothing stops before the learning-rate
+# drop at epoch 16 has had its epochs, and the best checkpoint is kept (callbacks.model_checkpoint).
+min_epochs: 24
 tuning_epochs: 24
+tuning_min_epochs: 24
 tuning_lr: 2.0e-4                 # the thesis gives no tuning schedule: GaussTR's
 lr: 2.0e-4
 weight_decay: 5.0e-3
-warmup_iters: 200
+warmup_iters: 200                 # optimiser steps, as GaussTR's LinearLR (end=200, by_epoch=False)
 milestones: [16]
+# §4.4: "8 NVIDIA A100 GPUs and batch size 1", an effective batch of 8 (GaussTR's own config: 2 per GPU). One
+# device reaches it by accumulating 8 batches; with trainer=ddp trainer.devices=8 set accumulate_grad_batches: 1.
+# The stages check devices × accumulate_grad_batches × data.batch_size against effective_batch before training.
+effective_batch: 8
+accumulate_grad_batches: 8
 gaussians_per_view: 300
 gaussians_per_view_dense: 400     # table 7: 2400 Gaussians for six views
 embed_dim: 256

@@ -1,11 +1,15 @@
 # Gaussian pre-training small enough to train on a laptop CPU in minutes (synthetic surround data).
 max_epochs: 6
+min_epochs: 1
 tuning_epochs: 12
+tuning_min_epochs: 1
 tuning_lr: 5.0e-3                 # only the semantic MLP (and optionally one feature head) trains
 lr: 5.0e-4
 weight_decay: 5.0e-3
 warmup_iters: 10
 milestones: [5]
+effective_batch: null             # unchecked: one device, batch 1, no accumulation
+accumulate_grad_batches: 1
 gaussians_per_view: 50
 gaussians_per_view_dense: 67
 embed_dim: 128
