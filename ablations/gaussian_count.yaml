@@ -1,9 +1,12 @@
 # More and smaller Gaussians (thesis §5.6, table 7): 2400 Gaussians (400 per view instead of 300;
 # scale.gauss.gaussians_per_view_dense, 4/3 of the base count at every scale) with a 37.5% smaller maximum
-# scale (max_scale_factor=0.625), otherwise as table 6.
-#   no_lidar        : as self_supervision/base
-#   lidar           : as self_supervision/base_l
-#   lidar_distilled : as self_supervision/base_d_l
+# scale (max_scale_factor=0.625), otherwise as table 6 (§5.6: "increasing the total number of Gaussians from
+# 1800 to 2400 while decreasing the maximum scale of Gaussians by 37.5%"; "directly comparable to 'Base' ...
+# differing only in the size and scale of the Gaussians").
+#   no_lidar        : as self_supervision/base (frozen original ResNet, §4.2.1)
+#   lidar           : as self_supervision/base_l (frozen original ResNet, §4.2.1)
+#   lidar_distilled : as self_supervision/base_d_l (frozen distilled ResNet, §4.2.1)
+# Assumptions as table 6: warp 1.0 and LiDAR 1.0 against the ResNet-stage cosine loss's 5.
 title: 2400 Gaussians with a 37.5% smaller maximum scale (Occ3D-nuScenes val)
 source: seed 001_c835f50cd91a19aa.txt, table 7
 paper_data: Occ3D-nuScenes val (camera mask)
@@ -17,7 +20,7 @@ rows:
     label: No LiDAR supervision + original ResNet
     overrides:
       - model.feature_input=resnet
-      - model.backbone.trainable=true
+      - model.backbone.trainable=false
       - model.feature_sup=resnet
       - model.feature_dim=64
       - model.gaussian_depth=mlp
@@ -25,11 +28,12 @@ rows:
       - model.gaussians_per_view=${scale.gauss.gaussians_per_view_dense}
       - model.max_scale_factor=0.625
     paper: {iou: 37.17}
+    note: frozen ResNet (§4.2.1); assumed weights warp 1.0, ResNet-stage cosine 5
   - name: lidar
     label: LiDAR supervision + original ResNet
     overrides:
       - model.feature_input=resnet
-      - model.backbone.trainable=true
+      - model.backbone.trainable=false
       - model.feature_sup=resnet
       - model.feature_dim=64
       - model.gaussian_depth=mlp
@@ -38,11 +42,13 @@ rows:
       - model.gaussians_per_view=${scale.gauss.gaussians_per_view_dense}
       - model.max_scale_factor=0.625
     paper: {iou: 36.1}
+    note: frozen ResNet (§4.2.1); assumed weights warp 1.0, LiDAR 1.0, ResNet-stage cosine 5
   - name: lidar_distilled
     label: LiDAR supervision + distilled ResNet
     overrides:
       - model.feature_input=distilled
       - "model.distilled_ckpt={ckpt:replace_featup/rn_bb}"
+      - model.backbone.trainable=false
       - model.feature_sup=resnet
       - model.feature_dim=64
       - model.gaussian_depth=mlp
@@ -52,3 +58,4 @@ rows:
       - model.max_scale_factor=0.625
     paper: {iou: 41.0}
     needs: [replace_featup/rn_bb]
+    note: distilled ResNet, frozen (§4.2.1); assumed weights warp 1.0, LiDAR 1.0, ResNet-stage cosine 5

@@ -1,8 +1,12 @@
 # GaussTR baseline (thesis §5.1, table 2): FeatUp-like teacher features as input and as feature
-# supervision (512-d Gaussian features), Gaussians placed at Metric3D depth and supervised by it.
+# supervision (512-d Gaussian features), Gaussians placed at Metric3D depth and supervised by it (§4.1).
 #   gausstr_paper : the GaussTR paper's number, quoted (reference row)
 #   reimp         : the thesis' reimplementation → +exp=gausstr (feature_input/feature_sup teacher,
-#                   gaussian_depth=teacher, depth_sup=[teacher]); per-class IoU as printed
+#                   gaussian_depth=teacher, depth_sup=[teacher]); per-class IoU as printed. GaussTR's own
+#                   decoder and zero-shot head (§4: "using the published code from GaussTR as a baseline"):
+#                   decoder_variant=gausstr, zero_shot.head=gausstr (21 prompts, max merge, sky → free, prompt
+#                   denoising; hustvl/GaussTR gausstr_head.py L155-171). The feature weight 5 and the depth loss
+#                   SILog + 0.2·L1 are GaussTR's.
 title: GaussTR baseline (Occ3D-nuScenes val)
 source: seed 001_c835f50cd91a19aa.txt, table 2
 paper_data: Occ3D-nuScenes val (camera mask)
@@ -41,4 +45,6 @@ rows:
       - model.feature_dim=512
       - model.gaussian_depth=teacher
       - "model.depth_sup=[teacher]"
+      - model.decoder_variant=gausstr
+      - model.zero_shot.head=gausstr
     paper: {iou: 46.32, miou: 11.09, barrier: 2.42, bicycle: 4.08, bus: 12.62, car: 18.87, construction_vehicle: 5.82, motorcycle: 3.46, pedestrian: 2.5, traffic_cone: 3.09, trailer: 1.14, truck: 13.38, driveable_surface: 40.22, sidewalk: 15.87, terrain: 22.52, manmade: 20.09, vegetation: 22.52, others: 0.0, other_flat: 0.0}

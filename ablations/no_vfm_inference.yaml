@@ -1,8 +1,12 @@
 # No foundation model at inference (thesis §5.4, table 5): ResNet backbone and the depth MLP place
-# Gaussians; Metric3D supervises depth in both rows.
+# Gaussians; Metric3D supervises depth in both rows (caption: "Both cases uses Metric3D depth supervision").
 #   featup_m3d_sup : FeatUp supervises features → feature_input=resnet feature_sup=teacher
-#                    gaussian_depth=mlp depth_sup=[teacher]
-#   resnet_m3d_sup : ResNet stages supervise features (64-d) → feature_sup=resnet (IoU only)
+#                    gaussian_depth=mlp depth_sup=[teacher]; the backbone trains as in replace_featup/rn_bb
+#                    (§5.2: with FeatUp supervision "the ResNet backbone is learnable")
+#   resnet_m3d_sup : ResNet stages supervise features (64-d) → feature_sup=resnet (IoU only), the backbone
+#                    frozen (§4.2.1: "Since we use ResNet features as input and as supervision target, we
+#                    freeze the backbone"; §5.4: "the original (non-distilled) ResNet")
+# The weight 5 of the summed cosine loss of the four ResNet stages is an assumption (GaussTR's FeatUp weight).
 title: No VFMs at inference (Occ3D-nuScenes val)
 source: seed 001_c835f50cd91a19aa.txt, table 5
 paper_data: Occ3D-nuScenes val (camera mask)
@@ -43,9 +47,10 @@ rows:
     label: ResNet + M3D sup
     overrides:
       - model.feature_input=resnet
-      - model.backbone.trainable=true
+      - model.backbone.trainable=false
       - model.feature_sup=resnet
       - model.feature_dim=64
       - model.gaussian_depth=mlp
       - "model.depth_sup=[teacher]"
     paper: {iou: 40.3}
+    note: frozen ResNet (§4.2.1); assumed weight 5 for the summed ResNet-stage cosine loss

@@ -1,11 +1,17 @@
 # Replacing FeatUp (thesis §5.2, table 3). All rows keep Metric3D depth for placing Gaussians and for
-# supervision (gaussian_depth=teacher, depth_sup=[teacher]).
+# supervision (gaussian_depth=teacher, depth_sup=[teacher]): caption "All cases use Metric3D depth at inference
+# and supervision".
 #   rn_bb       : trainable ResNet backbone (RN BB) instead of FeatUp input, FeatUp still supervises
-#                 features (512-d) → feature_input=resnet feature_sup=teacher; its checkpoint is the
-#                 "distilled" ResNet that later rows load
+#                 features (512-d) → feature_input=resnet backbone.trainable=true feature_sup=teacher
+#                 (§5.2: "In this version of the model, the ResNet backbone is learnable ... The checkpoint of
+#                 this tuned ResNet is the one we mean when referring to the 'distilled' ResNet backbone")
 #   rn_bb_sup   : ResNet backbone and ResNet-stage feature supervision (sup), 64-d features
-#                 → feature_input=resnet feature_sup=resnet feature_dim=64 (IoU only: no zero-shot)
-#   d_rn_bb_sup : as rn_bb_sup with the distilled backbone (D) → feature_input=distilled from rn_bb
+#                 → feature_input=resnet feature_sup=resnet feature_dim=64 (IoU only: no zero-shot), the
+#                 backbone frozen (§4.2.1: "Since we use ResNet features as input and as supervision target,
+#                 we freeze the backbone"; §4.4: "the feature of each Gaussian has dimension 64")
+#   d_rn_bb_sup : as rn_bb_sup with the distilled backbone (D), frozen → feature_input=distilled from rn_bb
+#                 (§4.2.1: "Then, we freeze this modified ResNet instead")
+# The weight 5 of the summed cosine loss of the four ResNet stages is an assumption (GaussTR's FeatUp weight).
 title: Replacing FeatUp with a ResNet backbone (Occ3D-nuScenes val)
 source: seed 001_c835f50cd91a19aa.txt, table 3
 paper_data: Occ3D-nuScenes val (camera mask)
@@ -46,20 +52,23 @@ rows:
     label: RN BB+sup
     overrides:
       - model.feature_input=resnet
-      - model.backbone.trainable=true
+      - model.backbone.trainable=false
       - model.feature_sup=resnet
       - model.feature_dim=64
       - model.gaussian_depth=teacher
       - "model.depth_sup=[teacher]"
     paper: {iou: 45.15}
+    note: frozen ResNet (§4.2.1); assumed weight 5 for the summed ResNet-stage cosine loss
   - name: d_rn_bb_sup
     label: D RN BB+sup
     overrides:
       - model.feature_input=distilled
       - "model.distilled_ckpt={ckpt:replace_featup/rn_bb}"
+      - model.backbone.trainable=false
       - model.feature_sup=resnet
       - model.feature_dim=64
       - model.gaussian_depth=teacher
       - "model.depth_sup=[teacher]"
     paper: {iou: 46.7}
     needs: [rn_bb]
+    note: distilled ResNet from rn_bb, frozen (§4.2.1); assumed weight 5 for the summed ResNet-stage cosine loss

@@ -1,8 +1,13 @@
-# Replacing Metric3D (thesis §5.3, table 4). FeatUp-like teacher features as input and supervision.
+# Replacing Metric3D (thesis §5.3, table 4). FeatUp-like teacher features as input and supervision (caption:
+# "using FeatUp as input and for supervision"); zero-shot mIoU through GaussTR's head (model.zero_shot).
 #   m3d_sup     : Gaussians placed by the depth MLP, Metric3D still supervises depth
-#                 → gaussian_depth=mlp depth_sup=[teacher]
+#                 → gaussian_depth=mlp depth_sup=[teacher] (caption: "Gaussians are placed with the depth MLP
+#                 instead of Metric3D depth, while Metric3D is still used for supervision")
 #   warp        : no Metric3D at all; photometric warping of t±1 supervises depth → depth_sup=[warp]
+#                 (caption: "supervises depth with geometric consistency warping, not using Metric3D at all")
 #   warp_smooth : warping plus the edge-aware smoothness loss → depth_sup=[warp,smooth]
+# Assumptions (the thesis gives no weights): warp 1.0 against the feature loss's 5 (GaussTR), smoothness 1e-3
+# (Monodepth2's). The depth MLP's range reaches the grid's farthest corner (model.depth_range, §5.1).
 title: Replacing Metric3D depth (Occ3D-nuScenes val)
 source: seed 001_c835f50cd91a19aa.txt, table 4
 paper_data: Occ3D-nuScenes val (camera mask)
@@ -46,6 +51,7 @@ rows:
       - model.feature_dim=512
       - model.gaussian_depth=mlp
       - "model.depth_sup=[warp]"
+    note: assumed weight warp 1.0
     paper: {iou: 36.22, miou: 6.74, barrier: 1.27, bicycle: 2.02, bus: 4.18, car: 8.77, construction_vehicle: 4.37, motorcycle: 0.67, pedestrian: 0.43, traffic_cone: 1.1, trailer: 0.7, truck: 5.84, driveable_surface: 26.74, sidewalk: 11.12, terrain: 19.65, manmade: 14.4, vegetation: 13.25, others: 0.0, other_flat: 0.0}
   - name: warp_smooth
     label: Warp+smooth
@@ -55,4 +61,5 @@ rows:
       - model.feature_dim=512
       - model.gaussian_depth=mlp
       - "model.depth_sup=[warp,smooth]"
+    note: assumed weights warp 1.0, smoothness 1e-3 (Monodepth2's)
     paper: {iou: 34.63, miou: 6.24, barrier: 1.82, bicycle: 1.88, bus: 3.87, car: 7.5, construction_vehicle: 4.13, motorcycle: 0.61, pedestrian: 0.48, traffic_cone: 0.31, trailer: 0.2, truck: 6.08, driveable_surface: 26.53, sidewalk: 11.9, terrain: 18.96, manmade: 10.74, vegetation: 11.03, others: 0.0, other_flat: 0.0}

@@ -1,11 +1,18 @@
 # Self-supervision without any foundation model (thesis §5.5, table 6): ResNet backbone and ResNet
-# feature supervision (64-d), depth MLP, photometric warping supervises depth.
+# feature supervision (64-d), depth MLP, photometric warping supervises depth (caption: "using ResNet backbone
+# and supervision, as well as depth MLP to place Gaussians and warping to supervise depth").
+# Every row freezes its backbone: §4.2.1 "Since we use ResNet features as input and as supervision target, we
+# freeze the backbone" (original ResNet) and "Then, we freeze this modified ResNet instead" (distilled).
 #   base     : original ResNet, warping only → feature_input=resnet feature_sup=resnet depth_sup=[warp]
 #   base_d   : distilled ResNet (D) from replace_featup/rn_bb → feature_input=distilled
-#   base_l   : + LiDAR L1 depth supervision (L) → depth_sup=[warp,lidar] lidar_loss=l1
+#   base_l   : + LiDAR L1 depth supervision (L) → depth_sup=[warp,lidar] lidar_loss=l1 (§5.5: "We do not
+#              present results with scale-invariant logarithmic LiDAR depth loss")
 #   base_d_l : distilled ResNet + LiDAR
-#   only_l   : no warping, LiDAR alone supervises depth → depth_sup=[lidar]; the thesis does not say
-#              which backbone, the original ResNet is assumed
+#   only_l   : no warping, LiDAR alone supervises depth → depth_sup=[lidar] (caption: '"Only L" has no warping
+#              loss'); the thesis does not say which backbone, the original ResNet is assumed
+# Assumptions (the thesis gives no weights): warp 1.0 and LiDAR 1.0 against the ResNet-stage cosine loss's 5
+# (GaussTR's FeatUp weight). The warp loss itself is the thesis' (§4.2.2: 0.85·(1 − SSIM) + 0.15·L1, 7×7 SSIM,
+# per-pixel minimum, auto-masking).
 title: Self-supervised pre-training (Occ3D-nuScenes val)
 source: seed 001_c835f50cd91a19aa.txt, table 6
 paper_data: Occ3D-nuScenes val (camera mask)
@@ -19,39 +26,44 @@ rows:
     label: Base
     overrides:
       - model.feature_input=resnet
-      - model.backbone.trainable=true
+      - model.backbone.trainable=false
       - model.feature_sup=resnet
       - model.feature_dim=64
       - model.gaussian_depth=mlp
       - "model.depth_sup=[warp]"
     paper: {iou: 34.63}
+    note: frozen ResNet (§4.2.1); assumed weights warp 1.0, ResNet-stage cosine 5
   - name: base_d
     label: Base D
     overrides:
       - model.feature_input=distilled
       - "model.distilled_ckpt={ckpt:replace_featup/rn_bb}"
+      - model.backbone.trainable=false
       - model.feature_sup=resnet
       - model.feature_dim=64
       - model.gaussian_depth=mlp
       - "model.depth_sup=[warp]"
     paper: {iou: 35.79}
     needs: [replace_featup/rn_bb]
+    note: distilled ResNet, frozen (§4.2.1); assumed weights warp 1.0, ResNet-stage cosine 5
   - name: base_l
     label: Base L
     overrides:
       - model.feature_input=resnet
-      - model.backbone.trainable=true
+      - model.backbone.trainable=false
       - model.feature_sup=resnet
       - model.feature_dim=64
       - model.gaussian_depth=mlp
       - "model.depth_sup=[warp,lidar]"
       - model.lidar_loss=l1
     paper: {iou: 34.36}
+    note: frozen ResNet (§4.2.1); assumed weights warp 1.0, LiDAR 1.0, ResNet-stage cosine 5
   - name: base_d_l
     label: Base D+L
     overrides:
       - model.feature_input=distilled
       - "model.distilled_ckpt={ckpt:replace_featup/rn_bb}"
+      - model.backbone.trainable=false
       - model.feature_sup=resnet
       - model.feature_dim=64
       - model.gaussian_depth=mlp
@@ -59,15 +71,16 @@ rows:
       - model.lidar_loss=l1
     paper: {iou: 39.52}
     needs: [replace_featup/rn_bb]
+    note: distilled ResNet, frozen (§4.2.1); assumed weights warp 1.0, LiDAR 1.0, ResNet-stage cosine 5
   - name: only_l
     label: Only L
     overrides:
       - model.feature_input=resnet
-      - model.backbone.trainable=true
+      - model.backbone.trainable=false
       - model.feature_sup=resnet
       - model.feature_dim=64
       - model.gaussian_depth=mlp
       - "model.depth_sup=[lidar]"
       - model.lidar_loss=l1
     paper: {iou: 33.31}
-    note: backbone not stated in the thesis; original ResNet assumed
+    note: backbone not stated in the thesis; original, frozen ResNet assumed; assumed weights LiDAR 1.0, ResNet-stage cosine 5

@@ -1,5 +1,6 @@
 # @package _global_
 # Table 2 'GaussTR (reimp.)': teacher (FeatUp-like) features in and as supervision, teacher (Metric3D-like) depth places the Gaussians and supervises the rendered depth.
+# GaussTR's decoder (model.decoder_variant=gausstr) and zero-shot head (model.zero_shot.head=gausstr) are the model defaults.
 defaults:
   - override /data: synthetic_surround
   - override /model: gaussian_pretrain

@@ -26,7 +26,9 @@ scale_range: [1.0, 16.0]
 scale_base_px: ${scale.gauss.scale_base_px}
 scale_reference_width: 1600
 max_scale_factor: 1.0             # 0.625 in table 7
-decoder_variant: occbench         # occbench | gausstr (GaussTR's decoder exactly; table 2's reimplementation row)
+# gausstr: GaussTR's decoder and head exactly (§4: the thesis built on GaussTR's code; §4.4 keeps its settings);
+# occbench: one offset per layer, no final LayerNorm or cross-attention dropout, exp(Δz) (docs/gaussian.md)
+decoder_variant: gausstr
 feature_sup: teacher              # teacher | resnet | none
 pca_dim: 128
 depth_sup: [teacher]              # any of teacher, warp, smooth, lidar
