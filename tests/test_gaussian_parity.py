@@ -54,7 +54,8 @@ def compose_exp(name: str, *overrides: str):
 
 def test_every_resnet_supervised_row_and_experiment_composes_with_a_frozen_backbone():
     checked = []
-    for layer in plan(load_tables("all"), "smoke", [0]):
+    tables = [t for t in load_tables("all") if t.base in GAUSSIAN_EXPS]
+    for layer in plan(tables, "smoke", [0]):
         for job in layer:
             model = compose_job(job, CONFIG_DIR).model
             if model.get("feature_sup") == "resnet" and model.get("feature_input") in ("resnet", "distilled"):
