@@ -66,6 +66,7 @@ class TinyStage(EvaluatedStage):
                  nan_batches: tuple[int, ...] = ()) -> None:
         super().__init__()
         self.save_hyperparameters(ignore=["info"])
+        self.info = info
         self.classifier = torch.nn.Conv2d(3, info.num_classes, 1)
         if init_from is not None:
             state = load_lightning_checkpoint(init_from, "model.init_from")["state_dict"]
@@ -75,6 +76,10 @@ class TinyStage(EvaluatedStage):
     def forward(self, img: torch.Tensor) -> torch.Tensor:
         logits = self.classifier(F.avg_pool2d(img[:, 0], 2))  # [B,C,4,4]
         return logits[..., None].expand(-1, -1, -1, -1, 2)
+
+    def predict_voxels(self, batch: dict) -> torch.Tensor:
+        """Class ids ``[B, 4, 4, 2]`` (what the figure draws)."""
+        return self(batch["img"]).argmax(1)
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor | None:
         ce = F.cross_entropy(self(batch["img"]), batch["voxel_label"])

@@ -2,4 +2,5 @@ defaults:
   - model_checkpoint
   - rich_progress_bar
   - lr_monitor
+  - voxel_figure
   - _self_

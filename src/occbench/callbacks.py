@@ -5,6 +5,7 @@ RunCheckpoint."""
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -151,3 +152,84 @@ class RunRecord(L.Callback):
         self.metrics = state_dict.get("metrics")
         if state_dict.get("should_stop") and self._trainer is not None:
             self._trainer.should_stop = True
+
+
+class VoxelFigure(L.Callback):
+    """The qualitative figure of one fixed sample (``occbench.viz.figure``: input image(s), ground truth and
+    prediction rendered in 3-D, class and visibility legend) at each validation and after testing.
+
+    At the first batch of every validation (not the sanity check) the figure of validation sample ``val_index``
+    is logged to the TensorBoard logger as ``val/voxels``; without a TensorBoard logger nothing is computed.
+    After testing, the figure of test sample ``test_index`` is written to ``<dirpath>/test_sample.png`` (and
+    logged as ``test/voxels``), which the report shows per row. The prediction is the stage's
+    ``predict_voxels(batch)`` under ``torch.no_grad()`` in eval mode and the trainer's precision, on a forked
+    RNG, so that no number of the run changes; stages without ``predict_voxels`` get no figure.
+
+    Args:
+        enabled: ``false``: every hook returns at once.
+        val_index, test_index: the sample of each split.
+        dirpath: folder of ``test_sample.png`` (the run directory's ``figures/``).
+        render_width: width of each 3-D render in pixels.
+    """
+
+    def __init__(self, enabled: bool = True, val_index: int = 0, test_index: int = 0,
+                 dirpath: str | os.PathLike = "figures", render_width: int = 320) -> None:
+        self.enabled = bool(enabled)
+        self.indices = {"val": int(val_index), "test": int(test_index)}
+        self.dirpath = Path(dirpath)
+        self.render_width = int(render_width)
+        self.seconds: float | None = None  # time of the last figure (prediction included)
+
+    def on_validation_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs: Any, batch: Any,
+                                batch_idx: int, dataloader_idx: int = 0) -> None:
+        if not self.enabled or batch_idx or dataloader_idx or trainer.sanity_checking or not trainer.is_global_zero:
+            return
+        writer = _tensorboard(trainer)
+        if writer is None:
+            return
+        figure = self._figure(trainer, pl_module, "val", trainer.val_dataloaders)
+        if figure is not None:
+            writer.add_image("val/voxels", figure.image, trainer.global_step, dataformats="HWC")
+
+    def on_test_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if not self.enabled or not trainer.is_global_zero:
+            return
+        figure = self._figure(trainer, pl_module, "test", trainer.test_dataloaders)
+        if figure is None:
+            return
+        figure.save(self.dirpath / "test_sample.png")
+        writer = _tensorboard(trainer)
+        if writer is not None:
+            writer.add_image("test/voxels", figure.image, trainer.global_step, dataformats="HWC")
+
+    def _figure(self, trainer: L.Trainer, pl_module: L.LightningModule, split: str, loaders: Any):
+        from occbench.viz.figure import loader_sample, predict_figure
+
+        info = getattr(trainer.datamodule, "info", None) or getattr(pl_module, "info", None)
+        if info is None or not callable(getattr(pl_module, "predict_voxels", None)) or loaders is None:
+            return None
+        started = time.perf_counter()
+        loader = loaders[0] if isinstance(loaders, list | tuple) else loaders
+        index = self.indices[split]
+        batch = loader_sample(loader, index, f"callbacks.voxel_figure.{split}_index")
+        devices = [pl_module.device.index or 0] if pl_module.device.type == "cuda" else []
+        was_training = pl_module.training
+        pl_module.eval()
+        try:
+            with torch.random.fork_rng(devices=devices), trainer.precision_plugin.forward_context():
+                title = f"{info.name} {split} #{index}" + (f", epoch {trainer.current_epoch}" if split == "val" else "")
+                figure = predict_figure(pl_module, batch, info, title, render_width=self.render_width)
+        finally:
+            pl_module.train(was_training)
+        self.seconds = time.perf_counter() - started
+        return figure
+
+
+def _tensorboard(trainer: L.Trainer):
+    """The ``SummaryWriter`` of the trainer's TensorBoard logger, or ``None``."""
+    from lightning.pytorch.loggers import TensorBoardLogger
+
+    for logger in trainer.loggers:
+        if isinstance(logger, TensorBoardLogger):
+            return logger.experiment
+    return None

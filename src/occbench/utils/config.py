@@ -46,6 +46,7 @@ NOT_HASHED: dict[str, str] = {
     "trainer.enable_model_summary": "console output",
     "callbacks.rich_progress_bar": "console output",
     "callbacks.lr_monitor": "logs the learning rate",
+    "callbacks.voxel_figure": "draws figures; its prediction runs in eval mode without gradients on a forked RNG",
     "callbacks.model_checkpoint.dirpath": "where checkpoints are written",
     "callbacks.model_checkpoint.filename": "checkpoint file names",
     "callbacks.model_checkpoint.save_last": "last.ckpt exists for resuming; it changes no number",
