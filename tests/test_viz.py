@@ -3,6 +3,7 @@ viz command and the VoxelFigure callback on a tiny trained run, and the report's
 
 import json
 import math
+import os
 
 import lightning as L
 import numpy as np
@@ -19,6 +20,7 @@ from occbench.data.synthetic.rigs import surround_rig
 from occbench.errors import ConfigError
 from occbench.geometry.grid import GridSpec
 from occbench.geometry.visibility import OCCLUDED, OUT_OF_VIEW, VISIBLE
+from occbench.report import report
 from occbench.train import CONFIG_DIR
 from occbench.utils import config_hash
 from occbench.viz.figure import batch_figure, camera_layout
@@ -32,6 +34,8 @@ from occbench.viz.voxels import (
     render_voxels,
     view_camera,
 )
+from test_report import TABLE as REPORT_TABLE
+from test_report import write_run
 from test_train import TINY, run
 from tiny_stage import GRID, TinyDataModule, TinyDataset, TinyStage
 
@@ -297,3 +301,40 @@ def test_every_training_run_has_the_callback_and_it_changes_no_config_hash():
                                           "callbacks.voxel_figure.test_index=3"])
     assert on.callbacks.voxel_figure._target_ == "occbench.callbacks.VoxelFigure" and on.callbacks.voxel_figure.enabled
     assert config_hash(on) == config_hash(off)
+
+
+def write_figure(run_dir, value: int):
+    """A 2×2 PNG of one grey level as a run's figures/test_sample.png; returns its bytes."""
+    path = run_dir / "figures" / "test_sample.png"
+    path.parent.mkdir(parents=True)
+    Image.fromarray(np.full((2, 2, 3), value, np.uint8)).save(path)
+    return path.read_bytes()
+
+
+def test_report_shows_the_figure_of_each_rows_lowest_seed(tmp_path):
+    tables = tmp_path / "ablations"
+    tables.mkdir()
+    (tables / "fixture.yaml").write_text(REPORT_TABLE.format(extra=""))
+    results, reports = tmp_path / "results", tmp_path / "reports"
+    runs = results / "smoke" / "fixture"
+    for seed in (0, 1, 2):
+        write_run(results, "fixture", "ref", seed, 60.0, 30.0)
+        write_run(results, "fixture", "shift", seed, 62.0, 30.0)
+    write_run(results, "fixture", "ref", 1, 61.0, 30.0, digest="new")
+    write_figure(runs / "ref" / "seed2-abc", 10)  # seed 0 has no figure: seed 1 is the lowest with one,
+    write_figure(runs / "ref" / "seed1-abc", 20)
+    newest = write_figure(runs / "ref" / "seed1-new", 30)  # and of its two runs the newer one is shown
+    os.utime(runs / "ref" / "seed1-abc" / "figures" / "test_sample.png", (1e9, 1e9))
+    shift = write_figure(runs / "shift" / "seed0-abc", 40)
+    report(scale="smoke", results_dir=results, out=reports, ablations_dir=tables)
+    md = (reports / "fixture.md").read_text()
+    assert "![ref](fixture/ref.png)" in md and "![shift](fixture/shift.png)" in md
+    assert "![noise]" not in md and "![single]" not in md  # rows without a figure are left out
+    assert md.index("![ref]") < md.index("![shift]")  # in the table's row order
+    assert (reports / "fixture" / "ref.png").read_bytes() == newest
+    assert (reports / "fixture" / "shift.png").read_bytes() == shift
+    # A figure that is gone leaves neither its copy nor its entry.
+    (runs / "shift" / "seed0-abc" / "figures" / "test_sample.png").unlink()
+    report(scale="smoke", results_dir=results, out=reports, ablations_dir=tables)
+    assert not (reports / "fixture" / "shift.png").exists()
+    assert "![shift]" not in (reports / "fixture.md").read_text()

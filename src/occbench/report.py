@@ -6,7 +6,8 @@ deviation and number of seeds. Per delta against the row's comparison row (the t
 its ``reference_row``, or the row before it): the mean paired difference over seeds (paired by seed id) with a
 95 % paired t interval, beside the paper's delta, and whether the two agree (``STATISTICS`` says how).
 Rows without results are shown as missing. ``tables=a,b`` rewrites only those tables' files; ``index.md``
-always lists every table.
+always lists every table. Each row's qualitative figure (``figures/test_sample.png`` of its run, written by the
+``VoxelFigure`` callback) is copied to ``reports/<table>/<row>.png`` and shown under the table.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from scipy import stats
 
 from occbench.ablation import ABLATIONS_DIR, Row, Table, load_tables
 from occbench.errors import OccbenchError
-from occbench.utils import atomic_write_text, read_json
+from occbench.utils import atomic_write_bytes, atomic_write_text, read_json
 
 MISSING = "—"
 CONFIDENCE = 0.95
@@ -186,6 +187,39 @@ def collect(table: Table, results: Path, scale: str) -> dict[str, RowResult]:
                     result.values[name][seed] = 100 * value
         out[row.name] = result
     return out
+
+
+def row_figures(table: Table, results: Path, scale: str) -> dict[str, Path]:
+    """Per row, the ``figures/test_sample.png`` shown in the report: of the lowest seed whose runs have one, the
+    newest; rows without any are left out."""
+    out = {}
+    for row in table.runnable:
+        by_seed: dict[int, list[Path]] = {}
+        for path in (results / scale / table.name / row.name).glob("seed*-*/figures/test_sample.png"):
+            seed = path.parent.parent.name.split("-")[0].removeprefix("seed")
+            if seed.isdigit():
+                by_seed.setdefault(int(seed), []).append(path)
+        if by_seed:
+            out[row.name] = max(by_seed[min(by_seed)], key=lambda p: p.stat().st_mtime)
+    return out
+
+
+def write_figures(table: Table, figures: dict[str, Path], out: Path) -> list[str]:
+    """Copy each row's figure to ``<out>/<table>/<row>.png`` (removing copies of rows that no longer have one)
+    and return the markdown that shows them."""
+    folder = out / table.name
+    for stale in folder.glob("*.png") if folder.is_dir() else ():
+        if stale.stem not in figures:
+            stale.unlink()
+    if not figures:
+        return []
+    md = ["## Figures", "", "The test sample of each row (its lowest seed): input image(s), ground truth and "
+          "prediction rendered in 3-D; occluded voxels darkened, out-of-view voxels hatched.", ""]
+    for row in table.rows:
+        if row.name in figures:
+            atomic_write_bytes(folder / f"{row.name}.png", figures[row.name].read_bytes())
+            md += [f"**`{row.name}`** — {row.label}", "", f"![{row.name}]({table.name}/{row.name}.png)", ""]
+    return md
 
 
 def bench_rows(table: Table, bench_file: Path) -> tuple[Table, dict[str, RowResult]]:
@@ -442,8 +476,10 @@ def _sub(text: str, replace: dict[str, str]) -> str:
     return text
 
 
-def write_table(table: Table, results: dict[str, RowResult], out: Path, scale: str) -> Counts:
-    """Write ``<table>.{md,csv,tex,png}``; returns the table's agreement counts."""
+def write_table(table: Table, results: dict[str, RowResult], out: Path, scale: str,
+                figures: dict[str, Path] | None = None) -> Counts:
+    """Write ``<table>.{md,csv,tex,png}`` and the rows' ``figures`` (:func:`write_figures`); returns the table's
+    agreement counts."""
     comparisons = compare(table, results)
     frame = build_frame(table, results, comparisons)
     counts = count(table, comparisons)
@@ -461,6 +497,7 @@ def write_table(table: Table, results: dict[str, RowResult], out: Path, scale: s
     if table.kind == "train":
         md += [STATISTICS, ""]
     md += [f"![{table.name}]({table.name}.png)", ""]
+    md += write_figures(table, figures or {}, out)
     atomic_write_text(out / f"{table.name}.md", "\n".join(md))
     atomic_write_text(out / f"{table.name}.csv", tidy_frame(table, results, comparisons).to_csv(index=False,
                                                                                                 float_format="%.4f"))
@@ -497,7 +534,8 @@ def report(scale: str = "smoke", results_dir: str | Path = "results", out: str |
     for table in load_tables("all", ablations_dir):
         table, results = table_results(table, results_dir, scale)
         if table.name in selected:
-            counts = write_table(table, results, out, scale)
+            figures = row_figures(table, results_dir, scale) if table.kind == "train" else {}
+            counts = write_table(table, results, out, scale, figures)
         else:
             counts = count(table, compare(table, results))
         total.add(counts)
