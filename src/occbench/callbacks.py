@@ -1,6 +1,6 @@
 """Lightning callbacks and plugins of occbench runs: ``occbench.train`` adds EpochSeed, RunRecord and
 SafeCheckpointIO to every run and ChannelsLast on request; ``conf/callbacks/model_checkpoint.yaml`` uses
-RunCheckpoint."""
+RunCheckpoint, ``conf/callbacks/voxel_figure.yaml`` VoxelFigure."""
 
 from __future__ import annotations
 

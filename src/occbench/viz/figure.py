@@ -3,9 +3,9 @@
 
 The figure is one pixel array: each render is pasted 1:1 (a render's pixels are the figure's pixels at
 ``SampleFigure.panels``) and the text is drawn beside them with Pillow in matplotlib's DejaVu Sans. Pillow
-rather than matplotlib text because a matplotlib figure resamples the pasted array and lays out each string,
-about ten times the cost of drawing the strings, and the figure is drawn at every validation. No display is
-needed.
+rather than a matplotlib figure because the figure is drawn at every validation: matplotlib resamples the
+pasted array and lays out every string, tens of times the cost of Pillow's text at the smoke figure's size.
+No display is needed.
 """
 
 from __future__ import annotations

@@ -6,7 +6,8 @@ colour, shaded by the axis of the face the ray entered through, so that tops, fa
 
 Hand-written because nothing that installs from the registries does this well without a display: matplotlib's
 ``Axes3D.voxels`` builds one polygon per face (minutes for a 256×256×32 grid), pyrender and Open3D need OpenGL,
-PyTorch3D has no wheel for this torch. The rays come from ``occbench.data.synthetic.render.camera_rays``.
+PyTorch3D must be built from source against the installed torch. The rays come from
+``occbench.data.synthetic.render.camera_rays``.
 
 Frames: grids are ``[X, Y, Z]`` in the ego frame (x forward, y left, z up) as ``GridSpec`` describes them;
 cameras follow OpenCV (x right, y down, z forward) with ``cam_from_ego`` ``[4, 4]`` and ``K`` ``[3, 3]``
