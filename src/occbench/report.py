@@ -23,7 +23,8 @@ from scipy import stats
 
 from occbench.ablation import ABLATIONS_DIR, Row, Table, load_tables
 from occbench.errors import OccbenchError
-from occbench.utils import atomic_write_bytes, atomic_write_text, read_json
+from occbench.utils import atomic_write_text, read_json
+from occbench.utils.io import atomic_write_bytes
 
 MISSING = "—"
 CONFIDENCE = 0.95
