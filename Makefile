@@ -26,7 +26,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 train: setup
-	$(BIN)/python -m occbench.train +exp=$(EXP) scale=$(SCALE) $(ARGS)
+	$(BIN)/python -m occbench.train exp=$(EXP) scale=$(SCALE) $(ARGS)
 
 test: setup
 	$(BIN)/python -m pytest -q

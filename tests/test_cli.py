@@ -16,6 +16,8 @@ HELP_KEYS = {
     "occbench.report": ["scale:", "results_dir:", "out:", "tables:"],
     "occbench.export": ["ckpt:", "split:", "out:"],
     "occbench.prepare": ["downsample:", "splits:", "data=semantickitti"],
+    "occbench.viz": ["ckpt:", "split:", "index:"],
+    "occbench.bench": ["--scale", "--peers", "--gpu", "--show"],
 }
 
 
@@ -42,3 +44,10 @@ def test_an_unknown_key_is_named_as_such(module, typo, tmp_path):
     key = typo.split("=")[0]
     assert proc.returncode != 0 and f"Could not override '{key}'" in proc.stderr
     assert f"Key '{key}' is not in struct" in proc.stderr
+
+
+def test_exp_and_plus_exp_compose_the_same_experiment(tmp_path):
+    plain = run("occbench.train", "exp=warp", "--cfg", "job", cwd=tmp_path)
+    plus = run("occbench.train", "+exp=warp", "--cfg", "job", cwd=tmp_path)
+    assert plain.returncode == 0 and plus.returncode == 0, (plain.stderr[-1000:], plus.stderr[-1000:])
+    assert "exp_name: warp" in plain.stdout and plain.stdout == plus.stdout

@@ -46,7 +46,7 @@ def compose_exp(name: str, *overrides: str):
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose("train", overrides=[f"+exp={name}", *overrides])
+        return compose("train", overrides=[f"exp={name}", *overrides])
 
 
 # ---------------------------------------------------------------------------------------------- item 1

@@ -28,7 +28,7 @@ def run_train(args: list[str], tmp_path: Path, env_path: str | None = None) -> s
 def test_vishall3d_on_semantickitti(tmp_path: Path) -> None:
     root = tmp_path / "semantickitti"
     write_semantickitti(root)
-    result = run_train(["+exp=vishall3d", "data=semantickitti", *sk_overrides(root), "data.label_scale=4",
+    result = run_train(["exp=vishall3d", "data=semantickitti", *sk_overrides(root), "data.label_scale=4",
                         "data.image_size=[96,320]"], tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     assert (tmp_path / "run" / "metrics.json").is_file()
@@ -42,7 +42,7 @@ def test_warp_lidar_on_occ3d(tmp_path: Path) -> None:
     root = tmp_path / "nuscenes"
     write_nuscenes(root)
     site = str(Path(nuscenes.__file__).resolve().parents[1])
-    result = run_train(["+exp=warp_lidar", "data=occ3d_nuscenes", *occ3d_overrides(root), "data.image_size=[96,160]"],
+    result = run_train(["exp=warp_lidar", "data=occ3d_nuscenes", *occ3d_overrides(root), "data.image_size=[96,160]"],
                        tmp_path, env_path=site)
     assert result.returncode == 0, result.stderr[-3000:]
     assert (tmp_path / "run" / "metrics.json").is_file()

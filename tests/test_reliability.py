@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 TESTS = Path(__file__).resolve().parent
-TINY = [f"hydra.searchpath=[file://{TESTS / 'conf'}]", "+exp=tiny", "trainer.max_epochs=5", "data.num_train=48"]
+TINY = [f"hydra.searchpath=[file://{TESTS / 'conf'}]", "exp=tiny", "trainer.max_epochs=5", "data.num_train=48"]
 
 
 def train(run_dir: Path, *args: str, wait: bool = True):

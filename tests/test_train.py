@@ -36,7 +36,7 @@ def test_help_lists_the_config_groups(tmp_path):
 
 
 def test_unknown_experiment_fails_with_the_list_of_options(tmp_path):
-    proc = run("occbench.train", "+exp=no_such_experiment", cwd=tmp_path)
+    proc = run("occbench.train", "exp=no_such_experiment", cwd=tmp_path)
     assert proc.returncode != 0
     assert "Could not find 'exp/no_such_experiment'" in proc.stderr
     assert "Available options" in proc.stderr
@@ -99,15 +99,15 @@ def test_non_finite_batches_can_be_skipped_and_are_counted(tmp_path):
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["+exp=vishall3d", "model.theta_a=-1"], "occbench: error: model.theta_a=-1: the visibility margin must be >= 0"),
-    (["+exp=gausstr", "model.gaussians_per_view=0"], "occbench: error: model.gaussians_per_view=0: at least one"),
-    (["+exp=vishall3d", "data=semantickitti", "data.root={empty}"],
+    (["exp=vishall3d", "model.theta_a=-1"], "occbench: error: model.theta_a=-1: the visibility margin must be >= 0"),
+    (["exp=gausstr", "model.gaussians_per_view=0"], "occbench: error: model.gaussians_per_view=0: at least one"),
+    (["exp=vishall3d", "data=semantickitti", "data.root={empty}"],
      "occbench: error: {empty}/sequences/00: missing sequence folder"),
-    (["+exp=vishall3d", "trainer.on_nonfinite=ignore"],
+    (["exp=vishall3d", "trainer.on_nonfinite=ignore"],
      "occbench: error: trainer.on_nonfinite='ignore': expected 'stop' or 'skip'"),
-    (["+exp=vishall3d", "trainer.channels_last=1"],
+    (["exp=vishall3d", "trainer.channels_last=1"],
      "occbench: error: trainer.channels_last=1: expected true or false"),
-    (["+exp=vishall3d", "model.no_such_knob=1"], "Could not override 'model.no_such_knob'"),
+    (["exp=vishall3d", "model.no_such_knob=1"], "Could not override 'model.no_such_knob'"),
 ])
 def test_bad_input_fails_in_one_line_before_training(tmp_path, args, message):
     (tmp_path / "empty").mkdir()

@@ -24,7 +24,7 @@ from occbench.errors import CheckpointError, ConfigError, OutputError
 from occbench.utils.checkpoint import atomic_torch_save, load_checkpoint
 
 TESTS = Path(__file__).resolve().parent
-TINY = [f"hydra.searchpath=[file://{TESTS / 'conf'}]", "+exp=tiny", "trainer.max_epochs=4", "data.num_train=24"]
+TINY = [f"hydra.searchpath=[file://{TESTS / 'conf'}]", "exp=tiny", "trainer.max_epochs=4", "data.num_train=24"]
 
 
 def env(**extra: str) -> dict:

@@ -24,7 +24,7 @@ def compose_train(*overrides: str):
     from occbench.train import CONFIG_DIR
 
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose("train", overrides=["+exp=vishall3d", "callbacks=with_early_stopping", *overrides])
+        return compose("train", overrides=["exp=vishall3d", "callbacks=with_early_stopping", *overrides])
 
 
 # Settings that can change a number in metrics.json: each must change the hash.

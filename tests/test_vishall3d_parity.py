@@ -29,9 +29,10 @@ from occbench.nn.noise import jitter_noise
 from occbench.nn.unet3d import BottleneckUNet3D
 from occbench.stages.common import build_optimizer
 from occbench.stages.visfrontier import VisFrontierStage
+from occbench.train import CONFIG_DIR
 from test_vishall3d_stages import TINY, make_batch, make_info
 
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
+CONF = CONFIG_DIR
 BASELINE = {"udf": False, "refine": False, "volume_net": "unet", "hard_lifting": "depth"}
 
 
@@ -87,7 +88,7 @@ def test_component_rows_add_one_component_each_and_refinement_alone_has_no_occlu
     assert table.delta_against == "previous" and table.reference_row == "baseline"
     components = []
     for row in table.rows:
-        model = _compose("+exp=vishall3d", "scale=smoke", *row.overrides).model
+        model = _compose("exp=vishall3d", "scale=smoke", *row.overrides).model
         components.append({name for name, on in (("udf", model.udf), ("refine", model.refine), ("omae", model.omae),
                                                   ("denoise", model.omae and model.denoise)) if on})
         if row.name == "baseline":
@@ -452,7 +453,7 @@ def test_mmdet_maskdino_names_and_bad_checkpoints(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("data", "padded"), [("semantickitti", (384, 1280)), ("kitti360", (384, 1408))])
 def test_paper_padding_fits_both_datasets(data: str, padded: tuple[int, int]) -> None:
-    cfg = _compose("+exp=vishall3d", "scale=paper", f"data={data}", "data.root=/nowhere")
+    cfg = _compose("exp=vishall3d", "scale=paper", f"data={data}", "data.root=/nowhere")
     from occbench.models.visfrontier import padded_size
 
     assert padded_size(tuple(cfg.data.image_size), cfg.model.pad_multiple) == padded

@@ -296,8 +296,8 @@ def test_validation_without_tensorboard_draws_nothing(monkeypatch):
 
 def test_every_training_run_has_the_callback_and_it_changes_no_config_hash():
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        on = compose("train", overrides=["+exp=vishall3d"])
-        off = compose("train", overrides=["+exp=vishall3d", "callbacks.voxel_figure.enabled=false",
+        on = compose("train", overrides=["exp=vishall3d"])
+        off = compose("train", overrides=["exp=vishall3d", "callbacks.voxel_figure.enabled=false",
                                           "callbacks.voxel_figure.test_index=3"])
     assert on.callbacks.voxel_figure._target_ == "occbench.callbacks.VoxelFigure" and on.callbacks.voxel_figure.enabled
     assert config_hash(on) == config_hash(off)

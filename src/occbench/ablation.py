@@ -1,7 +1,7 @@
 """Ablation tables: the files in ``ablations/``, their rows, and the plan of runs that fills them.
 
 A table file names a base experiment and rows; each row is a set of command-line overrides on top of
-``+exp=<base>``, the paper's numbers, and the rows whose checkpoint it consumes (``needs``). An
+``exp=<base>``, the paper's numbers, and the rows whose checkpoint it consumes (``needs``). An
 override may refer to such a checkpoint as ``{ckpt:ROW}`` (a row of the same table) or
 ``{ckpt:TABLE/ROW}``; it becomes the best checkpoint of that row's run with the same seed.
 """
@@ -18,7 +18,7 @@ from occbench.errors import ConfigError
 from occbench.rundir import RunDir
 from occbench.utils.config import check_targets
 
-ABLATIONS_DIR = Path(__file__).resolve().parents[2] / "ablations"
+ABLATIONS_DIR = Path(__file__).resolve().parent / "ablations"
 CKPT_REF = re.compile(r"\{ckpt:([\w\-]+(?:/[\w\-]+)?)\}")
 ROW_NAME = re.compile(r"^[a-z0-9_]+$")
 
@@ -272,7 +272,7 @@ def plan(tables: list[Table], scale: str, seeds: list[int], extra: list[str] = (
         while len(layers) <= depth[key]:
             layers.append([])
         for seed in seeds:
-            base = (f"+exp={table.base}", f"scale={scale}", f"seed={seed}")
+            base = (f"exp={table.base}", f"scale={scale}", f"seed={seed}")
             layers[depth[key]].append(Job(table.name, row.name, seed, base, row.overrides, row.needs, tuple(extra)))
     return layers
 

@@ -1,4 +1,4 @@
-"""``python -m occbench.train [+exp=NAME] [key=value ...]``: fit, validate and test one experiment.
+"""``python -m occbench.train [exp=NAME] [key=value ...]``: fit, validate and test one experiment.
 
 The story of a run: compose the config, check it, seed everything, build the datamodule and the
 stage's LightningModule, fit, test the best checkpoint, and write ``metrics.json`` (final and best
@@ -33,7 +33,7 @@ from occbench.utils.config import check_targets, hashed_settings
 
 log = logging.getLogger("occbench.train")
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+CONFIG_DIR = str(Path(__file__).resolve().parent / "conf")
 
 
 def check_config(cfg: DictConfig) -> None:
@@ -279,8 +279,15 @@ def report_errors(func):
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="train")
 @report_errors
-def main(cfg: DictConfig) -> float | None:
+def hydra_main(cfg: DictConfig) -> float | None:
     return monitored_value(train(cfg, HydraConfig.get().runtime.output_dir))
+
+
+def main() -> None:
+    """Console entry point. The defaults list holds ``exp: null`` (so ``exp=NAME`` selects an experiment);
+    Hydra refuses ``+exp=NAME`` against it, which earlier versions documented, so it is read as ``exp=NAME``."""
+    sys.argv[1:] = [arg[1:] if arg.startswith("+exp=") else arg for arg in sys.argv[1:]]
+    hydra_main()
 
 
 if __name__ == "__main__":

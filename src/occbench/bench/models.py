@@ -41,7 +41,7 @@ MODELS = {
 
 
 def compose(exp: str, scale: str, overrides: list[str] | None = None):
-    """The training config of ``+exp=<exp> scale=<scale>``."""
+    """The training config of ``exp=<exp> scale=<scale>``."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
@@ -49,7 +49,7 @@ def compose(exp: str, scale: str, overrides: list[str] | None = None):
     from occbench.utils.config import check_targets
 
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        cfg = hydra_compose("train", overrides=[f"+exp={exp}", f"scale={scale}", *(overrides or [])])
+        cfg = hydra_compose("train", overrides=[f"exp={exp}", f"scale={scale}", *(overrides or [])])
     check_targets(cfg, f"exp={exp} scale={scale}")  # everything built from it is an allowed class
     return cfg
 

@@ -1,6 +1,6 @@
 # @package _global_
 # VisHall3D stage 1 alone, trained on its visible set for a later OcclusionMAE run:
-#   +exp=vishall3d model.stage1_ckpt=<this run's best.ckpt> [model.joint=false]
+#   exp=vishall3d model.stage1_ckpt=<this run's best.ckpt> [model.joint=false]
 defaults:
   - override /data: synthetic_mono
   - override /model: visfrontier

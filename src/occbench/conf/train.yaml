@@ -1,4 +1,4 @@
-# Entry config of `python -m occbench.train`. Pick a named experiment with `+exp=<name>`;
+# Entry config of `python -m occbench.train`. Pick a named experiment with `exp=<name>` (`+exp=<name>` works too);
 # every key below can be overridden on the command line (`key=value`).
 defaults:
   - _self_
@@ -10,6 +10,7 @@ defaults:
   - logger: tensorboard
   - callbacks: default
   - hydra: default
+  - exp: null               # exp=NAME (or exp=NAME): an experiment of conf/exp/
 
 exp_name: default          # names the run directory outputs/<exp_name>/<time>/
 seed: 0

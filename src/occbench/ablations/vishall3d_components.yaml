@@ -15,7 +15,7 @@
 #              and its head is the code's three 3-D convs (model.volume_net=convs): OcclusionMAE's 3-D U-Net
 #              replaces the single U-Net head.
 #   denoise  : "Adding denoising with noise injection and AdaBN yields a final ablation result of IoU 46.14 and mIoU
-#              17.06" (§4) → model.denoise=true: the full model, +exp=vishall3d as it is.
+#              17.06" (§4) → model.denoise=true: the full model, exp=vishall3d as it is.
 # The text measures OcclusionMAE from the UDF row (46.44 / 15.11), without the refinement; in this cumulative
 # chain it is added on top of the refinement, so its paper delta against the row above is +0.50 IoU / -0.60
 # mIoU rather than the text's -0.06 / +0.88. The numbers also fit a chain with refinement added after
