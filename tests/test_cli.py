@@ -51,3 +51,11 @@ def test_exp_and_plus_exp_compose_the_same_experiment(tmp_path):
     plus = run("occbench.train", "+exp=warp", "--cfg", "job", cwd=tmp_path)
     assert plain.returncode == 0 and plus.returncode == 0, (plain.stderr[-1000:], plus.stderr[-1000:])
     assert "exp_name: warp" in plain.stdout and plain.stdout == plus.stdout
+
+
+def test_sweep_and_report_take_scale_although_training_has_a_scale_group(tmp_path):
+    sweep = run("occbench.sweep", "scale=smoke", "tables=gausstr_baseline", "dry_run=true", cwd=tmp_path)
+    assert sweep.returncode == 0 and "gausstr_baseline/" in sweep.stdout, sweep.stderr[-2000:]
+    report = run("occbench.report", "scale=smoke", f"results_dir={tmp_path / 'results'}", f"out={tmp_path / 'r'}",
+                 cwd=tmp_path)
+    assert "No match in the defaults list" not in report.stderr, report.stderr[-2000:]

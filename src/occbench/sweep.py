@@ -7,7 +7,7 @@ each layer to whichever Hydra launcher is chosen (``local`` = Hydra's basic laun
 ``results/<scale>/<table>/<row>/seed<k>-<config hash>/``; a job whose ``metrics.json`` already exists
 for the same hash is skipped, an interrupted one resumes from its ``last.ckpt``, and a failed one is
 reported while the others go on. ``overrides`` apply to every job (``hydra.launcher.*`` ones to the
-launcher). The keys and their defaults are in ``conf/sweep.yaml`` (``--help`` prints them).
+launcher). The keys and their defaults are in ``src/occbench/conf_apps/sweep.yaml`` (``--help`` prints them).
 """
 
 from __future__ import annotations
@@ -18,12 +18,13 @@ import uuid
 from pathlib import Path
 
 import hydra
+from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, ListConfig
 
 from occbench.ablation import ABLATIONS_DIR, compose_job, load_tables, parse_seeds, plan
 from occbench.errors import ConfigError
-from occbench.train import CONFIG_DIR, report_errors
+from occbench.train import APPS_CONFIG_DIR, CONFIG_DIR, report_errors
 from occbench.utils import read_json
 
 LAUNCHERS = {"local": "basic", "basic": "basic", "joblib": "joblib", "submitit_local": "submitit_local",
@@ -43,6 +44,8 @@ def search_path() -> str | None:
 
 def dry_run(cfg: DictConfig, tables: str, seeds: list[int], ablations: Path) -> None:
     """Print the plan and compose every job's config, without running anything."""
+    # This app's own Hydra instance is done with (its config is read); compose needs a fresh one.
+    GlobalHydra.instance().clear()
     for depth, layer in enumerate(plan(load_tables(tables, ablations), cfg.scale, seeds, list(cfg.overrides),
                                        ablations)):
         for job in layer:
@@ -82,7 +85,7 @@ def sweep(cfg: DictConfig) -> int:
     return 0
 
 
-@hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="sweep")
+@hydra.main(version_base="1.3", config_path=APPS_CONFIG_DIR, config_name="sweep")
 @report_errors
 def _main(cfg: DictConfig) -> None:
     code = sweep(cfg)

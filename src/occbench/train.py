@@ -34,6 +34,8 @@ from occbench.utils.config import check_targets, hashed_settings
 log = logging.getLogger("occbench.train")
 
 CONFIG_DIR = str(Path(__file__).resolve().parent / "conf")
+# sweep and report take keys named like training config groups (scale=smoke): their configs live apart.
+APPS_CONFIG_DIR = str(Path(__file__).resolve().parent / "conf_apps")
 
 
 def check_config(cfg: DictConfig) -> None:

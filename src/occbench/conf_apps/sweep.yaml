@@ -23,7 +23,7 @@ hydra:
       in dependency order; finished runs are skipped, interrupted ones resume, failures are reported in
       <results_dir>/<scale>/sweep_status.json. Lists: seeds=[0,1,2] tables=[vishall3d_components,semantic_tuning];
       every job: overrides=["trainer=gpu","hydra.launcher.partition=gpu"].
-    footer: Each key is explained in conf/sweep.yaml.
+    footer: Each key is explained in src/occbench/conf_apps/sweep.yaml.
     template: |
       ${hydra.help.header}
       == Keys (key=value) ==

@@ -17,7 +17,7 @@ hydra:
     header: |
       occbench.report: Regenerate <out>/<table>.{md,tex,csv,png} and <out>/index.md from the runs under <results_dir>/<scale>/:
       per row mean, std and seeds; per delta the mean paired difference and its 95 % interval beside the papers'.
-    footer: Each key is explained in conf/report.yaml.
+    footer: Each key is explained in src/occbench/conf_apps/report.yaml.
     template: |
       ${hydra.help.header}
       == Keys (key=value) ==
