@@ -1,7 +1,7 @@
-# Model efficiency (seed 000 §5): parameters, training memory and inference time per frame. The
+# Model efficiency (VisHall3D §5): parameters, training memory and inference time per frame. The
 # paper's rows are quoted; ours are measured by `python -m occbench.bench` (see docs/benchmarks.md).
 title: Efficiency (parameters, memory, seconds per frame)
-source: seed 000_a41ae635285131ff.txt, efficiency table (§5)
+source: VisHall3D (Lu et al., 2025), efficiency table (§5)
 paper_data: SemanticKITTI test, one GPU
 kind: bench
 metrics:

@@ -8,7 +8,7 @@
 #   lidar_distilled : as self_supervision/base_d_l (frozen distilled ResNet, §4.2.1)
 # Assumptions as table 6: warp 1.0 and LiDAR 1.0 against the ResNet-stage cosine loss's 5.
 title: 2400 Gaussians with a 37.5% smaller maximum scale (Occ3D-nuScenes val)
-source: seed 001_c835f50cd91a19aa.txt, table 7
+source: Brandin & Mattsson, Explicit Model Pre-training for 3D Occupancy Prediction (Lund University thesis), table 7
 paper_data: Occ3D-nuScenes val (camera mask)
 base: gausstr
 reference_row: no_lidar

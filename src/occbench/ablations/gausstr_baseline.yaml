@@ -8,7 +8,7 @@
 #                   denoising; hustvl/GaussTR gausstr_head.py L155-171). The feature weight 5 and the depth loss
 #                   SILog + 0.2·L1 are GaussTR's.
 title: GaussTR baseline (Occ3D-nuScenes val)
-source: seed 001_c835f50cd91a19aa.txt, table 2
+source: Brandin & Mattsson, Explicit Model Pre-training for 3D Occupancy Prediction (Lund University thesis), table 2
 paper_data: Occ3D-nuScenes val (camera mask)
 base: gausstr
 reference_row: reimp

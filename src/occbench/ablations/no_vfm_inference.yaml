@@ -8,7 +8,7 @@
 #                    freeze the backbone"; §5.4: "the original (non-distilled) ResNet")
 # The weight 5 of the summed cosine loss of the four ResNet stages is an assumption (GaussTR's FeatUp weight).
 title: No VFMs at inference (Occ3D-nuScenes val)
-source: seed 001_c835f50cd91a19aa.txt, table 5
+source: Brandin & Mattsson, Explicit Model Pre-training for 3D Occupancy Prediction (Lund University thesis), table 5
 paper_data: Occ3D-nuScenes val (camera mask)
 base: gausstr
 reference_row: featup_m3d_sup

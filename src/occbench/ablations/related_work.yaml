@@ -1,7 +1,7 @@
 # Comparison with related work (thesis §5.8, table 9): quoted numbers only, nothing is run. The
 # GaussTR row is its variant with a segmentation loss (another foundation model).
 title: Related work on Occ3D-nuScenes (reference numbers)
-source: seed 001_c835f50cd91a19aa.txt, table 9
+source: Brandin & Mattsson, Explicit Model Pre-training for 3D Occupancy Prediction (Lund University thesis), table 9
 paper_data: Occ3D-nuScenes val (camera mask)
 kind: reference
 metrics:

@@ -13,7 +13,7 @@
 #                 (§4.2.1: "Then, we freeze this modified ResNet instead")
 # The weight 5 of the summed cosine loss of the four ResNet stages is an assumption (GaussTR's FeatUp weight).
 title: Replacing FeatUp with a ResNet backbone (Occ3D-nuScenes val)
-source: seed 001_c835f50cd91a19aa.txt, table 3
+source: Brandin & Mattsson, Explicit Model Pre-training for 3D Occupancy Prediction (Lund University thesis), table 3
 paper_data: Occ3D-nuScenes val (camera mask)
 base: gausstr
 reference_row: rn_bb

@@ -9,7 +9,7 @@
 # Assumptions (the thesis gives no weights): warp 1.0 against the feature loss's 5 (GaussTR), smoothness 1e-3
 # (Monodepth2's). The depth MLP's range reaches the grid's farthest corner (model.depth_range, §5.1).
 title: Replacing Metric3D depth (Occ3D-nuScenes val)
-source: seed 001_c835f50cd91a19aa.txt, table 4
+source: Brandin & Mattsson, Explicit Model Pre-training for 3D Occupancy Prediction (Lund University thesis), table 4
 paper_data: Occ3D-nuScenes val (camera mask)
 base: gausstr
 reference_row: m3d_sup

@@ -14,7 +14,7 @@
 # (GaussTR's FeatUp weight). The warp loss itself is the thesis' (§4.2.2: 0.85·(1 − SSIM) + 0.15·L1, 7×7 SSIM,
 # per-pixel minimum, auto-masking).
 title: Self-supervised pre-training (Occ3D-nuScenes val)
-source: seed 001_c835f50cd91a19aa.txt, table 6
+source: Brandin & Mattsson, Explicit Model Pre-training for 3D Occupancy Prediction (Lund University thesis), table 6
 paper_data: Occ3D-nuScenes val (camera mask)
 base: gausstr
 reference_row: base

@@ -10,7 +10,7 @@
 #   base_u     : from gaussian_count/lidar, feature head unfrozen
 #   base_d_u   : from gaussian_count/lidar_distilled, feature head unfrozen
 title: Semantic tuning on frozen pre-trained Gaussians (Occ3D-nuScenes val)
-source: seed 001_c835f50cd91a19aa.txt, table 8
+source: Brandin & Mattsson, Explicit Model Pre-training for 3D Occupancy Prediction (Lund University thesis), table 8
 paper_data: Occ3D-nuScenes val (camera mask)
 base: semantic_tuning
 reference_row: base_d

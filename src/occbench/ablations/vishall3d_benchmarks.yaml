@@ -1,8 +1,8 @@
-# VisHall3D on the two benchmarks' test splits (seed 000 §5), with the peers it cites as reference
+# VisHall3D on the two benchmarks' test splits (VisHall3D §5), with the peers it cites as reference
 # rows. Our rows run the full model on the synthetic mono data unless data=semantickitti / kitti360 is
 # configured (e.g. `make ablations TABLES=vishall3d_benchmarks ARGS="data=semantickitti data.root=..."`).
 title: VisHall3D benchmark results (test splits)
-source: seed 000_a41ae635285131ff.txt, benchmark table (§5)
+source: VisHall3D (Lu et al., 2025), benchmark table (§5)
 paper_data: SemanticKITTI test / SSCBench-KITTI-360 test
 base: vishall3d
 metrics:
