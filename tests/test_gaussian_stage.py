@@ -19,7 +19,8 @@ from occbench.data.info import DatasetInfo
 from occbench.errors import CheckpointError
 from occbench.geometry.camera import project_points
 from occbench.geometry.grid import GridSpec
-from occbench.stages.gaussian_pretrain import GaussianPretrainStage, downsample_depth
+from occbench.losses.depth import downsample_depth
+from occbench.stages.gaussian_pretrain import GaussianPretrainStage
 from occbench.stages.occ_eval import occupancy_labels, zero_shot_probabilities
 
 H, W, V = 32, 64, 2

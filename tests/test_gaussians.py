@@ -14,7 +14,6 @@ from occbench.gaussians import (
     quat_to_rotmat,
     rasterize,
     rasterize_dense_reference,
-    rotmat_to_quat,
     voxelize,
     voxelize_loop_reference,
 )
@@ -165,16 +164,6 @@ def test_quat_to_rotmat_matches_rodrigues():
     q = torch.randn(16, 4, generator=torch.Generator().manual_seed(0), dtype=F64)
     expected = np.stack([rodrigues(x) for x in q.numpy()])
     np.testing.assert_allclose(quat_to_rotmat(q).numpy(), expected, atol=1e-12)
-
-
-def test_rotmat_to_quat_round_trip_including_half_turns():
-    q = torch.randn(64, 4, generator=torch.Generator().manual_seed(1), dtype=F64)
-    q = torch.cat([q, torch.tensor([[0.0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [1e-9, 0.6, 0.8, 0]], dtype=F64)])
-    back = rotmat_to_quat(quat_to_rotmat(q))
-    q = q / q.norm(dim=-1, keepdim=True)
-    same = torch.minimum((back - q).abs().amax(-1), (back + q).abs().amax(-1))
-    assert same.max() < 1e-7
-    assert (back[:, 0] >= 0).all()
 
 
 def test_covariance_closed_form_rotation_about_z():

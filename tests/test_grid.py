@@ -10,14 +10,15 @@ def test_semantickitti_preset_matches_the_official_grid():
     assert grid.shape == (256, 256, 32)
     assert grid.upper == pytest.approx((51.2, 25.6, 4.4))
     # Voxel (0,0,0) is centred half a voxel inside the lower corner.
-    assert grid.index_to_world(torch.tensor([0, 0, 0])).tolist() == pytest.approx([0.1, -25.5, -1.9])
+    assert grid.centers()[0, 0, 0].tolist() == pytest.approx([0.1, -25.5, -1.9])
 
 
 def test_occ3d_preset_and_world_index_round_trip():
     grid = GridSpec.preset("occ3d_nuscenes")
     assert grid.shape == (200, 200, 16)
     idx = torch.tensor([[0, 0, 0], [199, 199, 15], [100, 37, 8]])
-    assert torch.equal(grid.world_to_index(grid.index_to_world(idx)), idx)
+    centers = grid.centers()[idx[:, 0], idx[:, 1], idx[:, 2]]
+    assert torch.equal(grid.world_to_index(centers), idx)
     # A point just below the upper corner falls in the last voxel; the corner itself is outside.
     inside = grid.world_to_index(torch.tensor([[39.99, 39.99, 5.39]]))
     assert inside.tolist() == [[199, 199, 15]]

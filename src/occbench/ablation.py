@@ -17,6 +17,7 @@ import yaml
 from occbench.errors import ConfigError
 from occbench.rundir import RunDir
 from occbench.utils.config import check_targets
+from occbench.utils.knobs import check_knobs
 
 ABLATIONS_DIR = Path(__file__).resolve().parent / "ablations"
 CKPT_REF = re.compile(r"\{ckpt:([\w\-]+(?:/[\w\-]+)?)\}")
@@ -306,6 +307,7 @@ def compose_job(job: Job, config_dir: str | Path, search_path: str | None = None
     except (HydraException, OmegaConfBaseException) as error:
         raise ConfigError(f"{where}: {error}") from None
     check_targets(cfg, where)
+    check_knobs(cfg, where)
     return cfg
 
 

@@ -30,6 +30,7 @@ from occbench.errors import ConfigError, OccbenchError
 from occbench.rundir import RunDir
 from occbench.utils import atomic_write_json, atomic_write_text, config_hash, resolved_container
 from occbench.utils.config import check_targets, hashed_settings
+from occbench.utils.knobs import check_knobs
 
 log = logging.getLogger("occbench.train")
 
@@ -93,6 +94,7 @@ def train(cfg: DictConfig, output_dir: str | Path) -> dict:
     log_lightning_to_file()
     check_config(cfg)
     check_targets(cfg, "config")
+    check_knobs(cfg, "config")
     digest = config_hash(cfg)
     with run.lock():
         if cfg.resume:

@@ -1,6 +1,6 @@
 """3-D Gaussians: parameterisation, differentiable splatting into cameras and aggregation into voxels."""
 
-from occbench.gaussians.covariance import covariance, quat_to_rotmat, rotmat_to_quat
+from occbench.gaussians.covariance import covariance, quat_to_rotmat
 from occbench.gaussians.rasterize import (
     gsplat_available,
     project_gaussians,
@@ -16,7 +16,6 @@ __all__ = [
     "quat_to_rotmat",
     "rasterize",
     "rasterize_dense_reference",
-    "rotmat_to_quat",
     "voxelize",
     "voxelize_loop_reference",
 ]

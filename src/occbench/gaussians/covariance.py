@@ -26,38 +26,6 @@ def quat_to_rotmat(quats: torch.Tensor) -> torch.Tensor:
     return torch.stack(rows, dim=-1).reshape(*quats.shape[:-1], 3, 3)
 
 
-def rotmat_to_quat(rotmats: torch.Tensor) -> torch.Tensor:
-    """Unit quaternions of rotation matrices (Shepperd's method, stable for every rotation).
-
-    Args:
-        rotmats: ``[..., 3, 3]`` rotation matrices.
-
-    Returns:
-        ``[..., 4]`` unit quaternions ``(w, x, y, z)`` with ``w >= 0``.
-    """
-    if rotmats.shape[-2:] != (3, 3):
-        raise ValueError(f"rotmats must be [..., 3, 3], got {tuple(rotmats.shape)}")
-    m = rotmats
-    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
-    # Four candidate solutions, each dividing by 4·(its pivot component); the largest pivot is stable.
-    pivots = torch.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22,
-                          1 - m00 - m11 + m22], dim=-1).clamp_min(1e-12).sqrt()
-    d21, d02, d10 = m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]
-    s10, s02, s21 = m[..., 1, 0] + m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 2, 1] + m[..., 1, 2]
-    p0, p1, p2, p3 = pivots.unbind(-1)
-    candidates = torch.stack([
-        torch.stack([p0 * p0, d21, d02, d10], dim=-1) / (2 * p0[..., None]),
-        torch.stack([d21, p1 * p1, s10, s02], dim=-1) / (2 * p1[..., None]),
-        torch.stack([d02, s10, p2 * p2, s21], dim=-1) / (2 * p2[..., None]),
-        torch.stack([d10, s02, s21, p3 * p3], dim=-1) / (2 * p3[..., None]),
-    ], dim=-2)  # [..., 4 candidates, 4]
-    best = pivots.argmax(dim=-1)
-    index = best[..., None, None].expand(*best.shape, 1, 4)
-    quat = torch.take_along_dim(candidates, index, dim=-2)[..., 0, :]
-    quat = F.normalize(quat, dim=-1)
-    return torch.where(quat[..., :1] < 0, -quat, quat)
-
-
 def covariance(scales: torch.Tensor, quats: torch.Tensor) -> torch.Tensor:
     """Covariances ``R S Sᵀ Rᵀ`` of Gaussians given per-axis scales (standard deviations) and rotations.
 

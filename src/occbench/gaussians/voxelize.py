@@ -14,7 +14,7 @@ Either way the weight ``o·exp(−½ (x−μ)ᵀ Σ⁻¹ (x−μ))`` is then sum
 from __future__ import annotations
 
 import functools
-from typing import Literal
+from typing import Literal, get_args
 
 import torch
 from torch.utils.checkpoint import checkpoint as _checkpoint
@@ -22,7 +22,7 @@ from torch.utils.checkpoint import checkpoint as _checkpoint
 from occbench.geometry.grid import GridSpec
 
 BoxRule = Literal["center", "gausstr"]
-BOX_RULES = ("center", "gausstr")
+BOX_RULES = get_args(BoxRule)
 
 
 def _check_inputs(means, covariances, opacities, features) -> None:

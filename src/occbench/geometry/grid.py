@@ -86,12 +86,6 @@ class GridSpec:
         kwargs = {"dtype": like.dtype, "device": like.device} if like is not None else {}
         return torch.tensor(self.origin, **kwargs), torch.tensor(self.voxel_size, **kwargs)
 
-    def index_to_world(self, idx: torch.Tensor) -> torch.Tensor:
-        """Voxel indices ``[..., 3]`` (integer or fractional) → centre coordinates ``[..., 3]`` in metres."""
-        idx = idx.float() if not idx.is_floating_point() else idx
-        origin, size = self._tensors(idx)
-        return origin + (idx + 0.5) * size
-
     def world_to_index(self, points: torch.Tensor) -> torch.Tensor:
         """World points ``[..., 3]`` → integer voxel indices ``[..., 3]`` (int64; may lie outside the grid)."""
         origin, size = self._tensors(points)

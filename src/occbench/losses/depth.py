@@ -74,12 +74,21 @@ def bin_centers(d_min: float, d_max: float, num_bins: int, device: torch.device 
     return d_min + (torch.arange(num_bins, device=device, dtype=dtype) + 0.5) * step
 
 
-def _pool_min_positive(depth: torch.Tensor, factor: int) -> torch.Tensor:
-    """Smallest positive depth of every ``factor×factor`` patch (0 where the patch has none)."""
-    b, h, w = depth.shape
-    patches = depth.reshape(b, h // factor, factor, w // factor, factor).transpose(2, 3).flatten(3)
-    masked = torch.where(patches > 0, patches, torch.full_like(patches, float("inf")))
-    pooled = masked.min(dim=-1).values
+def downsample_depth(depth: torch.Tensor, stride: int) -> torch.Tensor:
+    """Smallest positive depth of every ``stride×stride`` block (0 where none), for dense or sparse maps.
+
+    Args:
+        depth: ``[B, H, W]`` with ``H``, ``W`` divisible by ``stride``.
+
+    Returns:
+        ``[B, H/stride, W/stride]``.
+    """
+    if depth.dim() != 3 or depth.shape[1] % stride or depth.shape[2] % stride:
+        raise ValueError(f"depth must be [B,H,W] with H, W divisible by {stride}, got {tuple(depth.shape)}")
+    if stride == 1:
+        return depth
+    masked = torch.where(depth > 0, depth, torch.full_like(depth, float("inf")))
+    pooled = -F.max_pool2d(-masked[:, None], stride)[:, 0]
     return torch.where(torch.isinf(pooled), torch.zeros_like(pooled), pooled)
 
 
@@ -114,7 +123,7 @@ def depth_distribution_loss(logits: torch.Tensor, depth: torch.Tensor, d_min: fl
     if sigma is not None and sigma <= 0:
         raise ValueError(f"sigma must be positive or None, got {sigma}")
     if factor > 1:
-        depth = _pool_min_positive(depth, factor)
+        depth = downsample_depth(depth, factor)
     valid = (depth > d_min) & (depth < d_max)
     if not bool(valid.any()):
         return logits.sum() * 0.0

@@ -7,13 +7,17 @@ the thesis' ``1 − SSIM`` (§2.6.2) or Monodepth2's ``(1 − SSIM) / 2`` (``SSI
 
 from __future__ import annotations
 
+from typing import Literal, get_args
+
 import torch
 import torch.nn.functional as F
 
 _C1 = 0.01**2
 _C2 = 0.03**2
-SSIM_LOSSES = ("thesis", "monodepth2")
-REDUCTIONS = ("supervised", "all")
+SsimLoss = Literal["thesis", "monodepth2"]
+SSIM_LOSSES = get_args(SsimLoss)
+Reduction = Literal["supervised", "all"]
+REDUCTIONS = get_args(Reduction)
 
 
 def _check_images(*images: torch.Tensor) -> None:

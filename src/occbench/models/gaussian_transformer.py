@@ -18,6 +18,7 @@ import hashlib
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import torch
 import torch.nn.functional as F
@@ -30,9 +31,12 @@ from occbench.nn.blocks import MLP
 from occbench.nn.deform_attn import MSDeformAttn2D
 from occbench.nn.necks import FPN
 
-FEATURE_INPUTS = ("teacher", "resnet", "distilled")
-GAUSSIAN_DEPTHS = ("teacher", "mlp")
-DECODER_VARIANTS = ("occbench", "gausstr")
+FeatureInput = Literal["teacher", "resnet", "distilled"]
+FEATURE_INPUTS = get_args(FeatureInput)
+GaussianDepth = Literal["teacher", "mlp"]
+GAUSSIAN_DEPTHS = get_args(GaussianDepth)
+DecoderVariant = Literal["occbench", "gausstr"]
+DECODER_VARIANTS = get_args(DecoderVariant)
 # mmcv's MultiScaleDeformableAttention default, which GaussTR's config leaves in place.
 GAUSSTR_CROSS_ATTN_DROPOUT = 0.1
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Literal, get_args
 
 import torch
 from torch import nn
@@ -12,8 +13,10 @@ from occbench.models.visfrontier import space_to_depth_3d, unet3d
 from occbench.nn.adabn import AdaptiveBatchNorm3d, MapAdaptiveBatchNorm3d
 from occbench.nn.noise import jitter_noise, structured_noise
 
-FUSIONS = ("concat", "add")
-NOISES = ("structured", "jitter")
+Fusion = Literal["concat", "add"]
+FUSIONS = get_args(Fusion)
+Noise = Literal["structured", "jitter"]
+NOISES = get_args(Noise)
 
 
 class OcclusionMAE(nn.Module):

@@ -6,6 +6,7 @@ import logging
 import re
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Literal, get_args
 
 import torch
 import torch.nn.functional as F
@@ -39,13 +40,22 @@ from occbench.utils.checkpoint import load_checkpoint
 
 log = logging.getLogger("occbench.models")
 
-HARD_LIFTING = ("depth", "project")
-VOLUME_NETS = ("convs", "unet")
-UNET_BLOCKS = ("double_conv", "bottleneck")
-NECKS = ("fpn", "maskdino")
-DEPTH_NETS = ("convs", "unet")
-REFINE_ATTENTION = ("frustum", "volume")
-ROI_POOLING = ("max", "align")
+HardLifting = Literal["depth", "project"]
+HARD_LIFTING = get_args(HardLifting)
+VolumeNet = Literal["convs", "unet"]
+VOLUME_NETS = get_args(VolumeNet)
+UnetBlock = Literal["double_conv", "bottleneck"]
+UNET_BLOCKS = get_args(UnetBlock)
+Neck = Literal["fpn", "maskdino"]
+NECKS = get_args(Neck)
+DepthNet = Literal["convs", "unet"]
+DEPTH_NETS = get_args(DepthNet)
+RefineAttention = Literal["frustum", "volume"]
+REFINE_ATTENTION = get_args(RefineAttention)
+RoiPooling = Literal["max", "align"]
+ROI_POOLING = get_args(RoiPooling)
+SplatReduction = Literal["sum", "mean"]
+VisibilityMode = Literal["occlusion_aware", "oov_only"]
 _MASKDINO_MARKERS = ("sem_seg_head.", "panoptic_head.", "backbone.stem.", "backbone.res")
 
 
@@ -145,8 +155,8 @@ class VisFrontierNet(nn.Module):
                                      VOLUME_NETS), ("unet_block", unet_block, UNET_BLOCKS),
                                      ("depth_net", depth_net, DEPTH_NETS), ("roi_pooling", roi_pooling, ROI_POOLING),
                                      ("refine_attention", refine_attention, REFINE_ATTENTION),
-                                     ("splat_reduction", splat_reduction, ("sum", "mean")),
-                                     ("visibility", visibility, ("occlusion_aware", "oov_only"))):
+                                     ("splat_reduction", splat_reduction, get_args(SplatReduction)),
+                                     ("visibility", visibility, get_args(VisibilityMode))):
             if value not in options:
                 raise ValueError(f"{name} must be one of {options}, got {value!r}")
         if pad_multiple < 1 or pad_multiple % feat_stride:

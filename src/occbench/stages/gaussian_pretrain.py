@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Literal, get_args
 
 import lightning as L
 import torch
@@ -33,28 +34,39 @@ import torch.nn.functional as F
 from occbench.data.info import DatasetInfo
 from occbench.errors import ConfigError
 from occbench.gaussians import rasterize
+from occbench.gaussians.rasterize import Backend
+from occbench.gaussians.voxelize import BoxRule
 from occbench.geometry.grid import GridSpec
 from occbench.geometry.warping import inverse_warp
-from occbench.losses.depth import l1_loss, silog_loss
+from occbench.losses.depth import downsample_depth, l1_loss, silog_loss
 from occbench.losses.feature import cosine_feature_loss, pca_reduce
 from occbench.losses.photometric import REDUCTIONS, SSIM_LOSSES, edge_aware_smoothness, reprojection_loss
 from occbench.metrics import Occ3DMetrics
 from occbench.models.feature_adapters import StageAdapters
-from occbench.models.gaussian_transformer import GaussianOccupancyNet, Gaussians
+from occbench.models.gaussian_transformer import (
+    DecoderVariant,
+    FeatureInput,
+    GaussianDepth,
+    GaussianOccupancyNet,
+    Gaussians,
+)
 from occbench.stages.common import EvaluatedStage, build_optimizer, total_loss
 from occbench.stages.occ_eval import (
     GAUSSTR_PROMPTS,
     ZeroShotHead,
-    check_box_rule,
     occ3d_scalars,
     occupancy_labels,
     voxelize_gaussians,
 )
 from occbench.utils.checkpoint import load_checkpoint
+from occbench.utils.knobs import check_arguments
 
-FEATURE_SUPS = ("teacher", "resnet", "none")
-DEPTH_SUPS = ("teacher", "warp", "smooth", "lidar")
-LIDAR_LOSSES = ("l1", "silog")
+FeatureSup = Literal["teacher", "resnet", "none"]
+FEATURE_SUPS = get_args(FeatureSup)
+DepthSup = Literal["teacher", "warp", "smooth", "lidar"]
+DEPTH_SUPS = get_args(DepthSup)
+LidarLoss = Literal["l1", "silog"]
+LIDAR_LOSSES = get_args(LidarLoss)
 DEFAULT_LOSS_WEIGHTS = {"feature": 5.0, "depth": 1.0, "warp": 1.0, "smooth": 1e-3, "lidar": 1.0}
 DEFAULT_PHOTOMETRIC = {"ssim": "thesis", "reduction": "supervised"}
 DEFAULT_ZERO_SHOT = {"head": "gausstr", "prompt_classes": None, "denoise_threshold": 0.1, "logit_scale": 100.0}
@@ -116,24 +128,6 @@ def check_distilled_checkpoint(path: str | Path) -> None:
                          "feature_input=resnet")
 
 
-def downsample_depth(depth: torch.Tensor, stride: int) -> torch.Tensor:
-    """Smallest positive depth of every ``stride×stride`` block (0 where none), for dense or sparse maps.
-
-    Args:
-        depth: ``[B, H, W]`` with ``H``, ``W`` divisible by ``stride``.
-
-    Returns:
-        ``[B, H/stride, W/stride]``.
-    """
-    if depth.dim() != 3 or depth.shape[1] % stride or depth.shape[2] % stride:
-        raise ValueError(f"depth must be [B,H,W] with H, W divisible by {stride}, got {tuple(depth.shape)}")
-    if stride == 1:
-        return depth
-    masked = torch.where(depth > 0, depth, torch.full_like(depth, float("inf")))
-    pooled = -F.max_pool2d(-masked[:, None], stride)[:, 0]
-    return torch.where(torch.isinf(pooled), torch.zeros_like(pooled), pooled)
-
-
 class GaussianPretrainStage(EvaluatedStage):
     """LightningModule of the Gaussian pre-training stage.
 
@@ -178,32 +172,35 @@ class GaussianPretrainStage(EvaluatedStage):
         optim: see :func:`occbench.stages.common.build_optimizer`.
     """
 
-    def __init__(self, info: DatasetInfo, feature_input: str = "teacher", backbone: Mapping | None = None,
+    def __init__(self, info: DatasetInfo, feature_input: FeatureInput = "teacher", backbone: Mapping | None = None,
                  distilled_ckpt: str | None = None, gaussians_per_view: int = 300, embed_dim: int = 256,
                  num_layers: int = 3, num_heads: int = 8, num_points: int = 4, ffn_dim: int = 2048,
-                 feature_dim: int | None = None, teacher_dim: int | None = None, gaussian_depth: str = "teacher",
+                 feature_dim: int | None = None, teacher_dim: int | None = None,
+                 gaussian_depth: GaussianDepth = "teacher",
                  max_depth: float = 51.2, depth_range: Sequence[float | None] = (0.5, None),
                  scale_range: Sequence[float] = (1.0, 16.0), scale_base_px: float = 7.5,
                  scale_reference_width: float = 1600.0, max_scale_factor: float = 1.0,
-                 decoder_variant: str = "occbench", feature_sup: str = "teacher", pca_dim: int = 128,
-                 depth_sup: Sequence[str] = ("teacher",), lidar_loss: str = "l1",
+                 decoder_variant: DecoderVariant = "occbench",
+                 feature_sup: FeatureSup = "teacher", pca_dim: int = 128,
+                 depth_sup: Sequence[DepthSup] = ("teacher",),
+                 lidar_loss: LidarLoss = "l1",
                  loss_weights: Mapping[str, float] | None = None, photometric: Mapping | None = None,
-                 zero_shot: Mapping | None = None, supervise_layers: str = "all", render_stride: int = 1,
-                 render_backend: str = "auto", near_plane: float = 0.1, far_plane: float = 100.0,
-                 density_threshold: float = 4e-2, voxel_box_rule: str = "center",
+                 zero_shot: Mapping | None = None, supervise_layers: Literal["all", "last"] = "all",
+                 render_stride: int = 1,
+                 render_backend: Backend = "auto", near_plane: float = 0.1, far_plane: float = 100.0,
+                 density_threshold: float = 4e-2, voxel_box_rule: BoxRule = "center",
                  log_images: bool = True, optim: Mapping | None = None,
                  effective_batch: int | None = None) -> None:
         super().__init__()
         self.save_hyperparameters(ignore=["info"])
+        check_arguments(type(self), self.hparams, "model")
         self.info = info
-        check_box_rule(voxel_box_rule)
         if gaussians_per_view < 1:
             raise ValueError(f"model.gaussians_per_view={gaussians_per_view}: at least one Gaussian per view is needed")
         depth_sup = tuple(depth_sup)
         backbone = dict(backbone or {})
         trainable = bool(backbone.get("trainable", feature_input != "distilled"))
-        self._check_options(info, feature_input, feature_sup, depth_sup, lidar_loss, gaussian_depth,
-                            supervise_layers, render_stride)
+        self._check_options(info, feature_input, feature_sup, depth_sup, gaussian_depth, render_stride)
         self._check_moving_target(feature_input, feature_sup, trainable,
                                   bool(backbone.get("allow_moving_target", False)))
         self.photometric = {**DEFAULT_PHOTOMETRIC, **dict(photometric or {})}
@@ -285,16 +282,9 @@ class GaussianPretrainStage(EvaluatedStage):
 
     @staticmethod
     def _check_options(info: DatasetInfo, feature_input: str, feature_sup: str, depth_sup: tuple[str, ...],
-                       lidar_loss: str, gaussian_depth: str, supervise_layers: str, render_stride: int) -> None:
-        if feature_sup not in FEATURE_SUPS:
-            raise ValueError(f"model.feature_sup must be one of {FEATURE_SUPS}, got {feature_sup!r}")
-        unknown = [d for d in depth_sup if d not in DEPTH_SUPS]
-        if unknown or len(set(depth_sup)) != len(depth_sup):
+                       gaussian_depth: str, render_stride: int) -> None:
+        if len(set(depth_sup)) != len(depth_sup):
             raise ValueError(f"model.depth_sup must list distinct entries of {DEPTH_SUPS}, got {list(depth_sup)}")
-        if lidar_loss not in LIDAR_LOSSES:
-            raise ValueError(f"model.lidar_loss must be one of {LIDAR_LOSSES}, got {lidar_loss!r}")
-        if supervise_layers not in ("all", "last"):
-            raise ValueError(f"model.supervise_layers must be 'all' or 'last', got {supervise_layers!r}")
         if int(render_stride) < 1:
             raise ValueError(f"model.render_stride must be >= 1, got {render_stride}")
         if feature_sup == "resnet" and feature_input == "teacher":
@@ -511,7 +501,8 @@ class GaussianPretrainStage(EvaluatedStage):
         if writer is None:
             return
         from occbench.data.classes import get_table
-        from occbench.viz.gaussians import bev_occupancy, colorize_depth, features_to_rgb, side_by_side
+        from occbench.viz.gaussians import bev_occupancy, features_to_rgb, side_by_side
+        from occbench.viz.images import colorize_depth
 
         first = gaussians.select(0)
         sample = {k: v[:1] for k, v in batch.items() if isinstance(v, torch.Tensor)}

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Literal
 
 import torch
 from torch import nn
@@ -12,7 +13,8 @@ from torch import nn
 from occbench.data.info import DatasetInfo
 from occbench.errors import CheckpointError
 from occbench.geometry.visibility import VISIBLE
-from occbench.models.occlusion_mae import OcclusionMAE
+from occbench.models.occlusion_mae import Fusion, Noise, OcclusionMAE
+from occbench.models.visfrontier import UnetBlock
 from occbench.stages.visfrontier import VisFrontierStage
 from occbench.utils.checkpoint import load_lightning_checkpoint
 
@@ -91,10 +93,11 @@ class OcclusionMAEStage(VisFrontierStage):
     STAGE = "occlusion_mae"
 
     def __init__(self, info: DatasetInfo, *, omae: bool = True, denoise: bool = True, max_shift: int = 3,
-                 noise: str = "structured", noise_at_test: bool = False, noise_axes: Sequence[int] = (0, 1),
-                 coherent_columns: bool = True, fuse: str = "concat", mae_context: str = "refined",
+                 noise: Noise = "structured", noise_at_test: bool = False, noise_axes: Sequence[int] = (0, 1),
+                 coherent_columns: bool = True, fuse: Fusion = "concat",
+                 mae_context: Literal["refined", "features"] = "refined",
                  mae_channels: int | None = None, embed_dim: int = 8, mae_unet_levels: int = 3,
-                 mae_channel_mults: Sequence[int] | None = None, mae_unet_block: str = "double_conv",
+                 mae_channel_mults: Sequence[int] | None = None, mae_unet_block: UnetBlock = "double_conv",
                  unet_cond: bool = False, joint: bool = True, stage1_ckpt: str | None = None,
                  stage1_loss_weight: float = 1.0, **frontier) -> None:
         frontier.pop("visible_only", None)
@@ -103,8 +106,6 @@ class OcclusionMAEStage(VisFrontierStage):
             raise ValueError("joint=false freezes stage 1, which needs stage1_ckpt (a VisFrontierStage checkpoint)")
         if not joint and not omae:
             raise ValueError("joint=false and omae=false leave nothing to train")
-        if mae_context not in ("refined", "features"):
-            raise ValueError(f"model.mae_context={mae_context!r}: expected 'refined' or 'features'")
         try:
             self.mae = (OcclusionMAE(info.num_classes, self.net.channels, mae_channels or self.net.channels,
                                      self.net.stride, max_shift=max_shift, denoise=denoise, noise=noise,

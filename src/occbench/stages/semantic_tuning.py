@@ -16,6 +16,7 @@ import torch
 import torch.nn.functional as F
 
 from occbench.data.info import DatasetInfo
+from occbench.gaussians.voxelize import BoxRule
 from occbench.losses.lovasz import lovasz_softmax
 from occbench.losses.ssc import class_weights
 from occbench.metrics import Occ3DMetrics
@@ -29,6 +30,7 @@ from occbench.stages.gaussian_pretrain import (
     read_checkpoint,
 )
 from occbench.stages.occ_eval import check_box_rule, occ3d_scalars, occupancy_labels, voxelize_gaussians
+from occbench.utils.knobs import check_arguments
 
 # Pre-training options that only matter for loading external weights: the checkpoint's state dict
 # restores every parameter, so the network is rebuilt without them.
@@ -83,7 +85,7 @@ class SemanticTuningStage(EvaluatedStage):
     def __init__(self, info: DatasetInfo, pretrained_ckpt: str, unfreeze_feature_head: bool = False,
                  hidden_dim: int = 256, num_layers: int = 2, lovasz_weight: float = 0.5,
                  class_weighting: bool = True, density_threshold: float | None = None,
-                 voxel_box_rule: str | None = None, optim: Mapping | None = None,
+                 voxel_box_rule: BoxRule | None = None, optim: Mapping | None = None,
                  pretrain_hparams: Mapping | None = None, effective_batch: int | None = None) -> None:
         super().__init__()
         state = None
@@ -91,6 +93,7 @@ class SemanticTuningStage(EvaluatedStage):
             pretrain_hparams, state = load_pretrain_hparams(pretrained_ckpt)
         pretrain_hparams = _architecture(pretrain_hparams)
         self.save_hyperparameters(ignore=["info"])
+        check_arguments(type(self), self.hparams, "model")
         self.hparams["pretrain_hparams"] = pretrain_hparams
         self.info = info
         pretrain = GaussianPretrainStage(info=info, **pretrain_hparams)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Literal, get_args
 
 import torch
 
@@ -10,13 +11,25 @@ from occbench.data.info import DatasetInfo
 from occbench.geometry.visibility import VISIBLE, voxel_depth_map
 from occbench.losses.depth import depth_distribution_loss
 from occbench.losses.ssc import class_weights, geo_scal_loss, sem_scal_loss, ssc_ce_loss
-from occbench.models.visfrontier import VisFrontierNet
+from occbench.models.visfrontier import (
+    DepthNet,
+    HardLifting,
+    RefineAttention,
+    RoiPooling,
+    SplatReduction,
+    UnetBlock,
+    VisFrontierNet,
+    VisibilityMode,
+    VolumeNet,
+)
 from occbench.stages.common import EvaluatedStage, build_optimizer, total_loss
 from occbench.stages.ssc_eval import SSCEvaluator, log_ssc_images
+from occbench.utils.knobs import check_arguments
 
 DEFAULT_OPTIM = {"lr": 1e-4, "weight_decay": 1e-4, "warmup_iters": 0, "milestones": [20, 25], "gamma": 0.1,
                  "backbone_lr_mult": 0.1}
-DEPTH_TARGETS = ("voxels", "input")
+DepthTarget = Literal["voxels", "input"]
+DEPTH_TARGETS = get_args(DepthTarget)
 
 
 class VisFrontierStage(EvaluatedStage):
@@ -50,18 +63,22 @@ class VisFrontierStage(EvaluatedStage):
 
     def __init__(self, info: DatasetInfo, *, backbone: Mapping | None = None, neck: Mapping | None = None,
                  stride: int = 4, channels: int = 64, feat_stride: int = 8, pad_multiple: int = 32,
-                 depth_net: str = "unet", depth_bins: int = 128, depth_min: float = 0.0, depth_max: float = 51.2,
-                 theta_a: float = 3.5, visibility: str = "occlusion_aware", udf: bool = True, udf_beta: float = 10.0,
-                 udf_radius: float = 1.0, udf_relative_cutoff: bool = False, roi_pooling: str = "max",
-                 hard_lifting: str = "depth", hard_threshold: float = 0.05, refine: bool = True,
-                 refine_attention: str = "frustum", splat_reduction: str = "sum", refine_layers: int = 3,
-                 refine_heads: int = 4, refine_points: int = 8, refine_ffn: int = 256, volume_net: str = "convs",
-                 unet_levels: int = 3, unet_block: str = "double_conv", visible_only: bool = False,
+                 depth_net: DepthNet = "unet", depth_bins: int = 128, depth_min: float = 0.0,
+                 depth_max: float = 51.2,
+                 theta_a: float = 3.5, visibility: VisibilityMode = "occlusion_aware", udf: bool = True,
+                 udf_beta: float = 10.0,
+                 udf_radius: float = 1.0, udf_relative_cutoff: bool = False, roi_pooling: RoiPooling = "max",
+                 hard_lifting: HardLifting = "depth", hard_threshold: float = 0.05, refine: bool = True,
+                 refine_attention: RefineAttention = "frustum",
+                 splat_reduction: SplatReduction = "sum", refine_layers: int = 3,
+                 refine_heads: int = 4, refine_points: int = 8, refine_ffn: int = 256, volume_net: VolumeNet = "convs",
+                 unet_levels: int = 3, unet_block: UnetBlock = "double_conv", visible_only: bool = False,
                  ce_weight: float = 1.0, sem_scal_weight: float = 1.0, geo_scal_weight: float = 1.0,
-                 depth_loss_weight: float = 1e-3, depth_target: str = "voxels", depth_sigma: float | None = 0.5,
+                 depth_loss_weight: float = 1e-3, depth_target: DepthTarget = "voxels", depth_sigma: float | None = 0.5,
                  grad_clip: float | None = 10.0, optim: Mapping | None = None, log_images: bool = True) -> None:
         super().__init__()
         self.save_hyperparameters(ignore=["info"])
+        check_arguments(type(self), self.hparams, "model")
         if info.metric != "ssc" or info.empty_index is None:
             raise ValueError(f"VisHall3D needs an SSC dataset with an empty class, got {info.name!r} "
                              f"(metric={info.metric!r}, empty_index={info.empty_index})")
@@ -69,8 +86,6 @@ class VisFrontierStage(EvaluatedStage):
             raise ValueError(f"VisHall3D is monocular; dataset {info.name!r} has {info.num_cameras} cameras")
         if theta_a < 0:
             raise ValueError(f"model.theta_a={theta_a}: the visibility margin must be >= 0 metres")
-        if visibility not in ("occlusion_aware", "oov_only"):
-            raise ValueError(f"model.visibility={visibility!r}: expected 'occlusion_aware' or 'oov_only'")
         if depth_target not in DEPTH_TARGETS:
             raise ValueError(f"model.depth_target={depth_target!r}: expected one of {DEPTH_TARGETS}")
         if grad_clip is not None and grad_clip <= 0:

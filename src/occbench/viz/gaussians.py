@@ -1,23 +1,12 @@
-"""Images the Gaussian stages log: coloured depth, feature PCA → RGB, BEV occupancy, side-by-side panels.
+"""Images the Gaussian stages log: feature PCA → RGB, BEV occupancy, side-by-side panels.
 
 All return float ``[3, H, W]`` images in ``[0, 1]`` (TensorBoard's ``add_image`` layout).
 """
 
 from __future__ import annotations
 
-import matplotlib
 import numpy as np
 import torch
-
-
-def colorize_depth(depth: torch.Tensor, max_depth: float) -> torch.Tensor:
-    """``depth`` ``[H, W]`` metres → turbo-coloured ``[3, H, W]``; 0 (no value) is black."""
-    if depth.dim() != 2:
-        raise ValueError(f"depth must be [H,W], got {tuple(depth.shape)}")
-    d = depth.detach().float().cpu()
-    rgb = matplotlib.colormaps["turbo"]((d / max_depth).clamp(0, 1).numpy())[..., :3]
-    rgb = torch.from_numpy(np.ascontiguousarray(rgb)).float().permute(2, 0, 1)
-    return rgb * (d > 0).float()[None]
 
 
 def features_to_rgb(*maps: torch.Tensor) -> list[torch.Tensor]:
