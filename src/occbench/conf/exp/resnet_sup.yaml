@@ -1,18 +1,10 @@
 # @package _global_
 # Table 3 'RN BB+sup': frozen ResNet input and ResNet-stage feature supervision (64-d Gaussian features); teacher depth.
 defaults:
-  - override /data: synthetic_surround
-  - override /model: gaussian_pretrain
-  - override /callbacks: with_early_stopping
+  - /exp_defaults/gaussian_pretrain
+  - _self_
 
 exp_name: resnet_sup
-monitor: val/iou
-monitor_mode: max
-trainer:
-  max_epochs: ${scale.gauss.max_epochs}
-  min_epochs: ${scale.gauss.min_epochs}      # paper scale: the whole schedule, the best-IoU epoch kept (§4.4)
-  accumulate_grad_batches: ${scale.gauss.accumulate_grad_batches}   # paper scale: the effective batch 8 (§4.4)
-  gradient_clip_val: 35        # GaussTR clips the gradient norm at 35
 model:
   feature_input: resnet
   backbone:

@@ -1,18 +1,10 @@
 # @package _global_
 # Table 7 'No LiDAR supervision + original ResNet': warp with 4/3 as many Gaussians (2400 for six views) and a 37.5% smaller maximum scale.
 defaults:
-  - override /data: synthetic_surround
-  - override /model: gaussian_pretrain
-  - override /callbacks: with_early_stopping
+  - /exp_defaults/gaussian_pretrain
+  - _self_
 
 exp_name: warp_dense
-monitor: val/iou
-monitor_mode: max
-trainer:
-  max_epochs: ${scale.gauss.max_epochs}
-  min_epochs: ${scale.gauss.min_epochs}      # paper scale: the whole schedule, the best-IoU epoch kept (§4.4)
-  accumulate_grad_batches: ${scale.gauss.accumulate_grad_batches}   # paper scale: the effective batch 8 (§4.4)
-  gradient_clip_val: 35        # GaussTR clips the gradient norm at 35
 model:
   feature_input: resnet
   backbone:
