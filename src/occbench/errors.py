@@ -5,8 +5,9 @@ class OccbenchError(Exception):
     """Base of every error caused by bad input: a config value, a dataset file, a checkpoint."""
 
 
-class ConfigError(OccbenchError):
-    """A config key is missing, unknown or out of range."""
+class ConfigError(OccbenchError, ValueError):
+    """A config key is missing, unknown or out of range (a ``ValueError``, as a constructor refusing an
+    argument raises)."""
 
 
 class DataError(OccbenchError):

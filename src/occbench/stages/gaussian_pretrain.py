@@ -59,7 +59,7 @@ from occbench.stages.occ_eval import (
     voxelize_gaussians,
 )
 from occbench.utils.checkpoint import load_checkpoint
-from occbench.utils.knobs import check_arguments
+from occbench.utils.knobs import check_own_arguments
 
 FeatureSup = Literal["teacher", "resnet", "none"]
 FEATURE_SUPS = get_args(FeatureSup)
@@ -191,9 +191,9 @@ class GaussianPretrainStage(EvaluatedStage):
                  density_threshold: float = 4e-2, voxel_box_rule: BoxRule = "center",
                  log_images: bool = True, optim: Mapping | None = None,
                  effective_batch: int | None = None) -> None:
+        check_own_arguments(GaussianPretrainStage, locals())
         super().__init__()
         self.save_hyperparameters(ignore=["info"])
-        check_arguments(type(self), self.hparams, "model")
         self.info = info
         if gaussians_per_view < 1:
             raise ValueError(f"model.gaussians_per_view={gaussians_per_view}: at least one Gaussian per view is needed")

@@ -17,6 +17,7 @@ from occbench.models.occlusion_mae import Fusion, Noise, OcclusionMAE
 from occbench.models.visfrontier import UnetBlock
 from occbench.stages.visfrontier import VisFrontierStage
 from occbench.utils.checkpoint import load_lightning_checkpoint
+from occbench.utils.knobs import check_own_arguments
 
 
 def _names(keys: Sequence[str], limit: int = 8) -> str:
@@ -100,6 +101,7 @@ class OcclusionMAEStage(VisFrontierStage):
                  mae_channel_mults: Sequence[int] | None = None, mae_unet_block: UnetBlock = "double_conv",
                  unet_cond: bool = False, joint: bool = True, stage1_ckpt: str | None = None,
                  stage1_loss_weight: float = 1.0, **frontier) -> None:
+        check_own_arguments(OcclusionMAEStage, locals())
         frontier.pop("visible_only", None)
         super().__init__(info, visible_only=omae, **frontier)
         if not joint and stage1_ckpt is None:

@@ -30,7 +30,7 @@ from occbench.stages.gaussian_pretrain import (
     read_checkpoint,
 )
 from occbench.stages.occ_eval import check_box_rule, occ3d_scalars, occupancy_labels, voxelize_gaussians
-from occbench.utils.knobs import check_arguments
+from occbench.utils.knobs import check_own_arguments
 
 # Pre-training options that only matter for loading external weights: the checkpoint's state dict
 # restores every parameter, so the network is rebuilt without them.
@@ -87,13 +87,13 @@ class SemanticTuningStage(EvaluatedStage):
                  class_weighting: bool = True, density_threshold: float | None = None,
                  voxel_box_rule: BoxRule | None = None, optim: Mapping | None = None,
                  pretrain_hparams: Mapping | None = None, effective_batch: int | None = None) -> None:
+        check_own_arguments(SemanticTuningStage, locals())
         super().__init__()
         state = None
         if pretrain_hparams is None:
             pretrain_hparams, state = load_pretrain_hparams(pretrained_ckpt)
         pretrain_hparams = _architecture(pretrain_hparams)
         self.save_hyperparameters(ignore=["info"])
-        check_arguments(type(self), self.hparams, "model")
         self.hparams["pretrain_hparams"] = pretrain_hparams
         self.info = info
         pretrain = GaussianPretrainStage(info=info, **pretrain_hparams)

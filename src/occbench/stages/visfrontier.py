@@ -24,7 +24,7 @@ from occbench.models.visfrontier import (
 )
 from occbench.stages.common import EvaluatedStage, build_optimizer, total_loss
 from occbench.stages.ssc_eval import SSCEvaluator, log_ssc_images
-from occbench.utils.knobs import check_arguments
+from occbench.utils.knobs import check_own_arguments
 
 DEFAULT_OPTIM = {"lr": 1e-4, "weight_decay": 1e-4, "warmup_iters": 0, "milestones": [20, 25], "gamma": 0.1,
                  "backbone_lr_mult": 0.1}
@@ -76,9 +76,9 @@ class VisFrontierStage(EvaluatedStage):
                  ce_weight: float = 1.0, sem_scal_weight: float = 1.0, geo_scal_weight: float = 1.0,
                  depth_loss_weight: float = 1e-3, depth_target: DepthTarget = "voxels", depth_sigma: float | None = 0.5,
                  grad_clip: float | None = 10.0, optim: Mapping | None = None, log_images: bool = True) -> None:
+        check_own_arguments(VisFrontierStage, locals())
         super().__init__()
         self.save_hyperparameters(ignore=["info"])
-        check_arguments(type(self), self.hparams, "model")
         if info.metric != "ssc" or info.empty_index is None:
             raise ValueError(f"VisHall3D needs an SSC dataset with an empty class, got {info.name!r} "
                              f"(metric={info.metric!r}, empty_index={info.empty_index})")

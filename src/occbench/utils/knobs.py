@@ -112,6 +112,13 @@ def check_arguments(cls: type, values: Mapping[str, Any], prefix: str) -> None:
             raise ConfigError(f"{prefix}.{key}={value!r}: expected {describe(hints[key])} ({cls.__name__})")
 
 
+def check_own_arguments(cls: type, frame_locals: Mapping[str, Any], prefix: str = "model") -> None:
+    """:func:`check_arguments` for the parameters ``cls.__init__`` itself declares, from its ``locals()``: a
+    stage built in Python is checked as a composed config is (each class of a chain checks its own)."""
+    own = inspect.signature(cls.__init__).parameters
+    check_arguments(cls, {k: v for k, v in frame_locals.items() if k in own and k != "self"}, prefix)
+
+
 def check_knobs(cfg: DictConfig, source: str) -> None:
     """:func:`check_arguments` for the ``model`` and ``data`` nodes of a composed training config; ``source``
     (a file, or an ablation row) prefixes the message. Run after :func:`~occbench.utils.config.check_targets`,
