@@ -21,13 +21,15 @@ from occbench.data.synthetic.generator import GENERATOR_VERSION, SyntheticConfig
 # Small sizes keep this under a few seconds; the scene itself does not depend on them.
 MONO = {"rig": "mono", "image_size": (32, 96), "voxel_size": 1.6, "teacher_dim": 8, "lidar_azimuths": 256}
 SURROUND = {"rig": "surround", "image_size": (32, 48), "voxel_size": 3.2, "teacher_dim": 8, "lidar_azimuths": 256}
-# (name, config overrides, split, index). ``static`` covers the branch that draws no vehicle speeds.
+# (name, config overrides, split, index). ``static`` covers the branch that draws no vehicle speeds,
+# ``median`` a two-lane road with a centre barrier; among them every optional element of a scene appears.
 CASES = (
     ("mono_train_0", MONO, "train", 0),
     ("mono_val_3", MONO, "val", 3),
     ("mono_static_train_1", {**MONO, "dynamic": False, "depth_noise": "clean"}, "train", 1),
     ("surround_train_0", SURROUND, "train", 0),
     ("surround_test_5", SURROUND, "test", 5),
+    ("surround_median_train_26", SURROUND, "train", 26),
 )
 
 
@@ -133,6 +135,19 @@ GOLDEN: dict[str, dict[str, str]] = {
         "scene.strip_edges": "73bc1af1199e2cb3", "scene.strip_height": "c394c03ed4a053bc",
         "scene.strip_kind": "5354662f3d206703", "scene.velocity": "434fa5b9e40c326f", "scene.yaw": "2b14505ceb6399a9",
         "teacher_feat": "e1df5d6eb4ee50dd", "visibility": "a1615dbd7556a08d", "voxel_label": "c5c64705b8cc40c6",
+    },
+    "surround_median_train_26": {
+        "K": "f936073f484e4494", "cam_from_ego": "d310354f62687865", "camera_mask": "46e480fd6346008f",
+        "depth": "1dfcf37968dac658", "img": "ea9ce8f12123ff7d", "img_next": "0684b44873f4834a",
+        "img_prev": "1c70ddc453cd8563", "lidar_depth": "8c300410b7956494", "meta": "c4b79bfdcf2c7743",
+        "next_from_cur": "908e4fc6e9cd6be3", "prev_from_cur": "4a0caa2ab9a308a6", "scene.center": "dc95b7d1b6abb8a3",
+        "scene.color": "172ea6d46cabc176", "scene.ego_xyz": "9bac75bd1eb7cdaf", "scene.ego_yaw": "59c69daf9490625b",
+        "scene.frame_dt": "2059268ae3f2563e", "scene.ground": "1a9f26ae6069147c", "scene.half": "1e4d2aa1074ce291",
+        "scene.kind": "df47d3a85d174f71", "scene.lane_lines": "f68cd4fac300edda", "scene.params": "fe9eab5230a2d281",
+        "scene.road_color": "1a701125eb5131ae", "scene.shape": "342abba0f72b3fcd",
+        "scene.strip_edges": "f5842730b80205ca", "scene.strip_height": "68b4cf75e1692861",
+        "scene.strip_kind": "c2cf79b082ca4639", "scene.velocity": "3cc26ddf3fce0333", "scene.yaw": "720e50d5395cbd85",
+        "teacher_feat": "a89f67a486c3094f", "visibility": "aa6963c129aa7369", "voxel_label": "897f77079572999c",
     },
 }
 GOLDEN_FREQUENCIES = {"mono": "f22b8abe2f36d098", "surround": "4667c3a8184fa37b"}
