@@ -61,7 +61,9 @@ class EpochSampler(Sampler[int]):
     def _order(self) -> list[int]:
         if not self.shuffle:
             return list(range(self.size))
-        generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
+        # Wrapped into 63 bits: an unseeded process's torch.initial_seed() is a random 64-bit number, which the
+        # product would overflow; a run's seed (far below 2^43) keeps its order unchanged.
+        generator = torch.Generator().manual_seed((self.seed * 1_000_003 + self.epoch) % (1 << 63))
         return torch.randperm(self.size, generator=generator).tolist()
 
     def __iter__(self) -> Iterator[int]:
