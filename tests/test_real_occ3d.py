@@ -22,7 +22,7 @@ from fixtures_real import (
     write_nuscenes,
     yaw_matrix,
 )
-from occbench.data.occ3d import load_occ3d_labels, load_occ3d_prediction, write_occ3d_prediction
+from occbench.data.occ3d import load_occ3d_labels, write_occ3d_prediction
 from occbench.errors import DataError
 
 
@@ -46,12 +46,17 @@ def test_labels_decode_exactly(tmp_path: Path) -> None:
         load_occ3d_labels(tmp_path / "small.npz")
 
 
+def read_submission(path: Path) -> np.ndarray:
+    """A submission file in CVPR23-Occ's ``format_results`` form: one positional uint8 array ``arr_0``."""
+    with np.load(path) as data:
+        assert list(data) == ["arr_0"] and data["arr_0"].dtype == np.uint8
+        return data["arr_0"]
+
+
 def test_prediction_roundtrip(tmp_path: Path) -> None:
     pred = np.random.default_rng(0).integers(0, 18, size=(200, 200, 16))
     path = write_occ3d_prediction(tmp_path / "token.npz", pred)
-    with np.load(path) as data:
-        assert list(data) == ["arr_0"] and data["arr_0"].dtype == np.uint8
-    np.testing.assert_array_equal(load_occ3d_prediction(path), pred)
+    np.testing.assert_array_equal(read_submission(path), pred)
 
 
 # ---------------------------------------------------------------------------------------------- devkit
@@ -156,7 +161,7 @@ def test_export_writes_token_npz(dm, tmp_path: Path) -> None:
     pred = np.random.default_rng(1).integers(0, 18, size=(200, 200, 16))
     path = dm.write_prediction(tmp_path, {"sequence": "scene-0103", "frame_id": "scene-0103_s1"}, pred)
     assert path == tmp_path / "scene-0103_s1.npz"
-    np.testing.assert_array_equal(load_occ3d_prediction(path), pred)
+    np.testing.assert_array_equal(read_submission(path), pred)
 
 
 def test_prepare_reports_missing_files(nusc_root: Path, tmp_path: Path) -> None:

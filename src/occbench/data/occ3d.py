@@ -97,15 +97,6 @@ def write_occ3d_prediction(path: str | Path, pred: np.ndarray) -> Path:
     return atomic_write_bytes(path, buffer.getvalue())
 
 
-def load_occ3d_prediction(path: str | Path) -> np.ndarray:
-    """Read a ``<token>.npz`` prediction written by ``write_occ3d_prediction`` → ``[200, 200, 16]`` uint8."""
-    path = require_file(path, "Occ3D prediction (<token>.npz)")
-    with np.load(path) as data:
-        if "arr_0" not in data:
-            raise DataError(f"{path}: no positional array 'arr_0' (Occ3D predictions are savez_compressed(pred))")
-        return data["arr_0"].astype(np.uint8)
-
-
 def pose_matrix(translation: list[float], rotation: list[float]) -> np.ndarray:
     """4×4 rigid transform from a translation ``[3]`` and a unit quaternion ``(w, x, y, z)`` (nuScenes order)."""
     w, x, y, z = np.asarray(rotation, dtype=np.float64) / np.linalg.norm(rotation)
@@ -433,14 +424,14 @@ class Occ3DDataModule(RealDataModule):
     def info(self) -> DatasetInfo:
         if self._info is None:
             table = self.reader.table
-            frequencies = self.cached_frequencies()
+            frequencies = self.class_frequencies(compute=False)
             if frequencies is None:
                 log.info("computing Occ3D class frequencies over the training split (cached for later runs)")
-                frequencies = self.compute_frequencies(table.num_classes).astype(np.float64)
+                frequencies = self.class_frequencies()
             text = load_text_embeddings(self.text_embeddings_path) if self.text_embeddings_path else None
             self._info = DatasetInfo(
                 name=self.name, grid=self.reader.grid, class_names=list(table.names),
-                class_frequencies=torch.tensor(frequencies, dtype=torch.float64), metric="occ3d",
+                class_frequencies=frequencies, metric="occ3d",
                 image_size=self.reader.image_size, num_cameras=len(CAMERAS), empty_index=None,
                 free_index=table.free_index, ignore_index=table.ignore_index, text_embeddings=text,
                 keys=self.reader.keys())
