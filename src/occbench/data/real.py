@@ -9,18 +9,18 @@ expected (size in bytes, shape, format), so that a bad dataset tree fails before
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import lightning as L
 import numpy as np
 import torch
 import torch.nn.functional as F
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import Dataset
 
-from occbench.data.sampling import check_train_fraction, make_loader
-from occbench.errors import DataError
+from occbench.data.datamodule import BaseDataModule
+from occbench.data.sampling import check_train_fraction
+from occbench.errors import DataError, OutputError
 from occbench.geometry.camera import project_points
 from occbench.utils import atomic_write_json, read_json
 
@@ -39,14 +39,6 @@ def require_file(path: str | Path, what: str) -> Path:
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: missing {what}")
-    return path
-
-
-def require_dir(path: str | Path, what: str) -> Path:
-    """``path`` as a ``Path`` if it is a folder, else ``DataError`` naming it and what it should hold."""
-    path = Path(path)
-    if not path.is_dir():
-        raise DataError(f"{path}: missing folder ({what})")
     return path
 
 
@@ -250,21 +242,16 @@ def class_counts(labels: np.ndarray, num_classes: int, mask: np.ndarray | None =
 # ---------------------------------------------------------------------------------------------- datamodule
 
 
-def collate_fn() -> Callable[[list[dict]], dict]:
-    from occbench.data.collate import collate
-
-    return collate
-
-
-class RealDataModule(L.LightningDataModule):
+class RealDataModule(BaseDataModule):
     """Base of the real-dataset datamodules.
 
     A subclass provides ``name``, ``problems(deep)`` (everything wrong with the tree, as lines),
     ``build_index(split)`` (the JSON-able list of sample records of a split), ``make_dataset(split, records)``,
-    ``label_counts(record)`` (for class frequencies), ``info`` and ``scene_key`` (the record entry naming
-    the scene or sequence a sample belongs to). The base caches indices and class frequencies under
-    ``cache_dir`` (default ``<root>/.occbench``), builds the dataloaders with the shared collate, and fails
-    fast in the constructor with one line when the tree is incomplete.
+    ``label_counts(record)`` (for class frequencies), ``reader`` (whose ``table`` names the classes), ``info``
+    and ``scene_key`` (the record entry naming the scene or sequence a sample belongs to). This class caches
+    the indices under ``cache_dir`` (default ``<root>/.occbench``) and fails fast in the constructor with one
+    line when the tree is incomplete; ``BaseDataModule`` builds the dataloaders and caches the class
+    frequencies (``<cache_dir>/<name>_class_frequencies.pt``).
 
     With ``train_fraction < 1`` the training split keeps the samples of a seeded random subset of whole
     scenes, ``round(train_fraction · scenes)`` of them (at least one), drawn with ``train_subset_seed``
@@ -288,7 +275,7 @@ class RealDataModule(L.LightningDataModule):
     def __init__(self, root: str, splits: dict[str, Any], test_on: str = "val", batch_size: int = 1,
                  num_workers: int = 0, cache_dir: str | None = None, validate: bool = True,
                  train_fraction: float = 1.0, train_subset_seed: int = 0) -> None:
-        super().__init__()
+        super().__init__(batch_size, num_workers)
         self.train_fraction = check_train_fraction(train_fraction)
         self.train_subset_seed = int(train_subset_seed)
         if test_on not in SPLITS:
@@ -299,11 +286,8 @@ class RealDataModule(L.LightningDataModule):
         self.root = Path(root)
         self.splits = {k: splits[k] for k in SPLITS}
         self.test_on = test_on
-        self.batch_size = int(batch_size)
-        self.num_workers = int(num_workers)
         self.cache_dir = Path(cache_dir) if cache_dir is not None else self.root / ".occbench"
         self._datasets: dict[str, Dataset] = {}
-        self._info = None
         if validate:
             self.validate()
 
@@ -346,7 +330,11 @@ class RealDataModule(L.LightningDataModule):
         return self.cache_dir / f"{self.name}_index_{split}.json"
 
     def stats_path(self) -> Path:
-        return self.cache_dir / f"{self.name}_stats.json"
+        """The class-frequency cache file."""
+        return self.cache_dir / f"{self.name}_class_frequencies.pt"
+
+    def frequency_cache(self) -> tuple[Path, dict]:
+        return self.stats_path(), {"dataset": self.name, "class_frequencies_of": self.index_signature("train")}
 
     def index(self, split: str, rebuild: bool = False) -> list[dict]:
         """The sample records of ``split``: read from the cache, else built once and cached."""
@@ -358,32 +346,27 @@ class RealDataModule(L.LightningDataModule):
         samples = self.build_index(split)
         try:
             atomic_write_json(path, {"signature": signature, "samples": samples})
-        except OSError as error:  # a read-only dataset folder: work without the cache
+        except OutputError as error:  # a read-only dataset folder: work without the cache
             log.warning("cannot cache the %s index at %s (%s); set data.cache_dir to a writable folder",
                         split, path, error)
         return samples
 
-    def compute_frequencies(self, num_classes: int) -> np.ndarray:
-        """``[C]`` voxel counts over the training split, cached in ``<cache_dir>/<name>_stats.json``."""
-        records = self.index("train")
+    def _count(self, num_classes: int) -> np.ndarray:
         counts = np.zeros(num_classes, dtype=np.int64)
-        for record in records:
+        for record in self.index("train"):
             counts += self.label_counts(record)
-        try:
-            atomic_write_json(self.stats_path(), {"signature": self.index_signature("train"),
-                                                  "class_frequencies": counts.tolist()})
-        except OSError as error:
-            log.warning("cannot cache class frequencies at %s (%s)", self.stats_path(), error)
         return counts
 
-    def cached_frequencies(self) -> np.ndarray | None:
-        """Class frequencies that ``occbench.prepare`` computed for this training split, if any."""
-        path = self.stats_path()
-        if path.is_file():
-            stats = read_json(path)
-            if stats.get("signature") == self.index_signature("train"):
-                return np.array(stats["class_frequencies"], dtype=np.float64)
-        return None
+    def count_classes(self) -> torch.Tensor:
+        """Over the whole training split (``train_fraction`` does not change the loss weights)."""
+        return torch.from_numpy(self._count(self.reader.table.num_classes)).double()
+
+    def compute_frequencies(self, num_classes: int) -> np.ndarray:
+        """``[num_classes]`` int64 voxel counts over the whole training split, recounted and cached (what
+        ``occbench.prepare`` runs)."""
+        counts = self._count(num_classes)
+        self.store_frequencies(torch.from_numpy(counts).double())
+        return counts
 
     def subset_scenes(self, records: list[dict]) -> list[str]:
         """The training scenes ``train_fraction`` keeps, in index order: a seeded random choice of
@@ -424,24 +407,12 @@ class RealDataModule(L.LightningDataModule):
             self._datasets[split] = self.make_dataset(split, records)
         return self._datasets[split]
 
-    def _loader(self, split: str, shuffle: bool) -> DataLoader:
-        dataset = self.dataset(split)
-        if len(dataset) == 0:
-            raise DataError(f"{self.root}: the {split} split ({self.splits[split]}) has no samples")
-        return make_loader(dataset, split == "train" and shuffle, self.batch_size, self.num_workers, collate_fn())
+    @property
+    def test_split(self) -> str:
+        return self.test_on
 
-    def train_dataloader(self) -> DataLoader:
-        return self._loader("train", shuffle=True)
-
-    def val_dataloader(self) -> DataLoader:
-        return self._loader("val", shuffle=False)
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader(self.test_on, shuffle=False)
-
-    def predict_dataloader(self, split: str = "test") -> DataLoader:
-        """Samples of ``split`` in order, labels not required (what ``occbench.export`` predicts)."""
-        return self._loader(split, shuffle=False)
+    def empty_split(self, split: str) -> str:
+        return f"{self.root}: the {split} split ({self.splits[split]}) has no samples"
 
     def write_prediction(self, out_dir: Path, meta: dict, pred: np.ndarray) -> Path:
         """Write one prediction (train ids on the label grid) in the dataset's official submission format."""

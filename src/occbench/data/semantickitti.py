@@ -468,12 +468,12 @@ class SemanticKITTIDataModule(RealDataModule):
             table = self.reader.table
             # Counts ``occbench.prepare`` computed on this training split, else the published full-dataset
             # counts (per coarse voxel: divided by the number of fine voxels it holds).
-            frequencies = self.cached_frequencies()
+            frequencies = self.class_frequencies(compute=False)
             if frequencies is None:
-                frequencies = table.frequencies / self.reader.label_scale**3
+                frequencies = torch.tensor(table.frequencies / self.reader.label_scale**3, dtype=torch.float64)
             self._info = DatasetInfo(
                 name=self.name, grid=self.reader.grid, class_names=list(table.names),
-                class_frequencies=torch.tensor(frequencies, dtype=torch.float64), metric="ssc",
+                class_frequencies=frequencies, metric="ssc",
                 image_size=self.reader.image_size, num_cameras=1, empty_index=table.empty_index, free_index=None,
                 ignore_index=table.ignore_index, keys=self.reader.keys())
         return self._info

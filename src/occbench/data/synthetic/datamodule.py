@@ -3,21 +3,17 @@ generator config's hash (``<cache_dir>/<digest>/<split>/<index>.pt``)."""
 
 from __future__ import annotations
 
-import hashlib
 import json
-import logging
 import os
-import pickle
 from collections.abc import Sequence
 from pathlib import Path
 
-import lightning as L
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import Dataset
 
-from occbench.data.collate import collate
+from occbench.data.datamodule import BaseDataModule, load_cached, save_cached
 from occbench.data.info import DatasetInfo
-from occbench.data.sampling import make_loader, train_subset_size
+from occbench.data.sampling import train_subset_size
 from occbench.data.synthetic.generator import (
     GENERATOR_VERSION,
     SPLITS,
@@ -27,9 +23,6 @@ from occbench.data.synthetic.generator import (
 )
 from occbench.data.synthetic.standins import class_prototypes
 from occbench.errors import ConfigError
-from occbench.utils.checkpoint import atomic_torch_save
-
-log = logging.getLogger(__name__)
 
 _IMAGES = ("img", "img_prev", "img_next")
 
@@ -63,56 +56,6 @@ def _decode(stored: dict) -> dict:
     if "teacher_feat" in stored:
         out["teacher_feat"] = stored["teacher_feat"].float()
     return out
-
-
-def _checksum(value: object) -> str:
-    """A digest of a cached object's content: tensors by dtype, shape and bytes, the rest by their repr."""
-    digest = hashlib.blake2b(digest_size=16)
-
-    def feed(node: object) -> None:
-        if isinstance(node, torch.Tensor):
-            digest.update(f"T{node.dtype}{tuple(node.shape)}".encode())
-            digest.update(node.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
-        elif isinstance(node, dict):
-            for key in sorted(node):
-                digest.update(f"K{key!r}".encode())
-                feed(node[key])
-        elif isinstance(node, list | tuple):
-            digest.update(f"L{len(node)}".encode())
-            for item in node:
-                feed(item)
-        else:
-            digest.update(f"V{node!r}".encode())
-
-    feed(value)
-    return digest.hexdigest()
-
-
-def save_cached(path: Path, identity: dict, content: object) -> None:
-    """Write ``content`` to the cache with its ``identity`` and checksum (atomically)."""
-    atomic_torch_save({"identity": identity, "checksum": _checksum(content), "content": content}, path)
-
-
-def load_cached(path: Path, identity: dict) -> object | None:
-    """The cached content at ``path`` if the file is readable, is what ``identity`` names and matches its
-    checksum; otherwise ``None`` after one warning line saying why (the caller regenerates it)."""
-    if not path.is_file():
-        return None
-    try:
-        stored = torch.load(path, map_location="cpu", weights_only=True)
-    except (EOFError, RuntimeError, OSError, KeyError, ValueError, pickle.UnpicklingError) as error:
-        problem = f"unreadable ({' '.join(str(error).split())[:120]})"
-    else:
-        if not isinstance(stored, dict) or {"identity", "checksum", "content"} - set(stored):
-            problem = "not an occbench cache file"
-        elif stored["identity"] != identity:
-            problem = f"holds {stored['identity']}, expected {identity}"
-        elif stored["checksum"] != _checksum(stored["content"]):
-            problem = "its content does not match its checksum"
-        else:
-            return stored["content"]
-    log.warning("%s: cached file rejected, %s; regenerating it", path, problem)
-    return None
 
 
 class SyntheticDataset(Dataset):
@@ -167,7 +110,7 @@ class SyntheticDataset(Dataset):
         return sample
 
 
-class SyntheticDataModule(L.LightningDataModule):
+class SyntheticDataModule(BaseDataModule):
     """The synthetic benchmark as a LightningDataModule (DESIGN.md §4).
 
     Args:
@@ -195,7 +138,7 @@ class SyntheticDataModule(L.LightningDataModule):
                  depth_noise: str | None = None, teacher_dim: int = 512, lidar_beams: int = 32,
                  lidar_azimuths: int = 1024, supersample: int = 2, dynamic: bool = True, shuffle: bool = True,
                  pin_memory: bool = False, train_fraction: float = 1.0) -> None:
-        super().__init__()
+        super().__init__(batch_size, num_workers, shuffle, pin_memory)
         for key, value in (("num_train", num_train), ("num_val", num_val), ("num_test", num_test)):
             if int(value) < 1:
                 raise ConfigError(f"data.{key}={value}: the split needs at least one sample")
@@ -204,12 +147,7 @@ class SyntheticDataModule(L.LightningDataModule):
                                       lidar_azimuths=lidar_azimuths, supersample=supersample, dynamic=dynamic)
         self.sizes = {"train": train_subset_size(int(num_train), train_fraction), "val": int(num_val),
                       "test": int(num_test)}
-        self.batch_size = int(batch_size)
-        self.num_workers = int(num_workers)
         self.cache_dir = None if cache_dir is None else Path(cache_dir)
-        self.shuffle = shuffle
-        self.pin_memory = pin_memory
-        self._info: DatasetInfo | None = None
         self.datasets = {split: SyntheticDataset(self.config, split, n, self.cache_dir)
                          for split, n in self.sizes.items()}
 
@@ -238,37 +176,22 @@ class SyntheticDataModule(L.LightningDataModule):
             )
         return self._info
 
-    def class_frequencies(self) -> torch.Tensor:
-        """``[C]`` float64 voxel counts per class over the training split (ignored voxels excluded)."""
+    def dataset(self, split: str) -> SyntheticDataset:
+        return self.datasets[split]
+
+    def frequency_cache(self) -> tuple[Path | None, dict]:
+        """``<cache_dir>/<config digest>/class_frequencies_<num_train>.pt``, for this generator and config."""
+        digest, num_train = self.config.digest(), self.sizes["train"]
+        identity = {"generator": GENERATOR_VERSION, "config": digest, "split": "train",
+                    "class_frequencies_of": num_train}
+        path = None if self.cache_dir is None else self.cache_dir / digest / f"class_frequencies_{num_train}.pt"
+        return path, identity
+
+    def count_classes(self) -> torch.Tensor:
+        """Counted from the labels alone (``generate_labels``: no rendering)."""
         num = self.config.table.num_classes
-        path = None
-        identity = {"generator": GENERATOR_VERSION, "config": self.config.digest(), "split": "train",
-                    "class_frequencies_of": self.sizes["train"]}
-        if self.cache_dir is not None:
-            path = self.cache_dir / self.config.digest() / f"class_frequencies_{self.sizes['train']}.pt"
-            stored = load_cached(path, identity)
-            if isinstance(stored, torch.Tensor) and stored.shape == (num,):
-                return stored
         counts = torch.zeros(num, dtype=torch.float64)
         for index in range(self.sizes["train"]):
             labels = generate_labels(self.config, "train", index)
             counts += torch.bincount(labels[labels < num].flatten(), minlength=num).double()
-        if path is not None:
-            save_cached(path, identity, counts)
         return counts
-
-    def _loader(self, split: str) -> DataLoader:
-        return make_loader(self.datasets[split], split == "train", self.batch_size, self.num_workers, collate,
-                           shuffle=self.shuffle, pin_memory=self.pin_memory)
-
-    def train_dataloader(self) -> DataLoader:
-        return self._loader("train")
-
-    def val_dataloader(self) -> DataLoader:
-        return self._loader("val")
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader("test")
-
-    def predict_dataloader(self) -> DataLoader:
-        return self._loader("test")
