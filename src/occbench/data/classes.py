@@ -1,6 +1,6 @@
 """Class tables of the three benchmarks: names, colours, voxel frequencies and label maps.
 
-Sources (transcribed, see ``shared/reference/datasets_metrics.md``):
+Sources (transcribed; repositories and commits in ``docs/datasets.md`` "Class tables" and "Sources"):
 
 - SemanticKITTI SSC: ``learning_map`` / ``learning_map_inv`` of the SemanticKITTI API
   ``config/semantic-kitti.yaml``; class names and voxel frequencies of MonoScene ``params.py``; RGB

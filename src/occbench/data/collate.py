@@ -1,4 +1,4 @@
-"""Batch collation of data-contract samples (DESIGN.md §3)."""
+"""Batch collation of data-contract samples (``docs/data_contract.md``)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The data contract (DESIGN.md §3) as a check every dataset's samples must pass."""
+"""The data contract (``docs/data_contract.md``) as a check every dataset's samples must pass."""
 
 from __future__ import annotations
 

@@ -27,7 +27,7 @@ class DatasetInfo:
         free_index: the free class of the Occ3D protocol (17 for Occ3D-nuScenes).
         ignore_index: label value excluded from losses and metrics.
         text_embeddings: ``[C, D]`` class embeddings for zero-shot classification, when provided.
-        keys: the sample keys this dataset provides (DESIGN.md §3).
+        keys: the sample keys this dataset provides (``docs/data_contract.md``).
     """
 
     name: str

@@ -1,6 +1,6 @@
 """SSCBench-KITTI-360 semantic scene completion: ``data=kitti360``.
 
-Layout (``shared/reference/datasets_metrics.md`` §2; ``root`` is the folder holding ``data_2d_raw/``)::
+Layout (``docs/datasets.md``; ``root`` is the folder holding ``data_2d_raw/``)::
 
     <root>/data_2d_raw/2013_05_28_drive_00SS_sync/image_00/data_rect/NNNNNN.png   left camera, 1408×376
                                                  /voxels/NNNNNN.bin|.label|.invalid

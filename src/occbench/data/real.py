@@ -190,7 +190,7 @@ def downsample_labels(labels: np.ndarray, factor: int, rule: str = "sscnet", emp
                       ignore_index: int = 255) -> np.ndarray:
     """Downsample a ``[X, Y, Z]`` label volume by ``factor`` on every axis (``[X/f, Y/f, Z/f]`` uint8).
 
-    Rules (``datasets_metrics.md`` §1.9):
+    Rules (``docs/datasets.md``, "Label downsampling"):
         ``sscnet``: SSCNet's ``_downsample_label`` (MonoScene, VoxFormer): a block with more than 95 % empty
             or ignored voxels becomes empty if empty outnumbers ignored, else ignored; otherwise the most
             frequent class strictly between ``empty_index`` and ``ignore_index`` (lowest id on ties).

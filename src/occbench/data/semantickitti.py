@@ -1,6 +1,6 @@
 """SemanticKITTI semantic scene completion: ``data=semantickitti``.
 
-Layout (``shared/reference/datasets_metrics.md`` §1; ``root`` is the folder holding ``sequences/``)::
+Layout (``docs/datasets.md``; ``root`` is the folder holding ``sequences/``)::
 
     <root>/sequences/XX/calib.txt                 P0..P3, Tr (3×4 row-major each)
                        /poses.txt                 camera-0 poses, only for temporal neighbours

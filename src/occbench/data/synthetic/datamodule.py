@@ -111,7 +111,7 @@ class SyntheticDataset(Dataset):
 
 
 class SyntheticDataModule(BaseDataModule):
-    """The synthetic benchmark as a LightningDataModule (DESIGN.md §4).
+    """The synthetic benchmark as a LightningDataModule (``docs/synthetic.md``).
 
     Args:
         rig: ``mono`` (one KITTI-like camera, SemanticKITTI classes and grid) or ``surround`` (six

@@ -1,5 +1,5 @@
 """One synthetic sample from ``(config, split, index)``: the scene, three rendered frames, LiDAR, voxel
-ground truth and the foundation-model stand-ins, in the data contract of DESIGN.md §3."""
+ground truth and the foundation-model stand-ins, in the data contract of ``docs/data_contract.md``."""
 
 from __future__ import annotations
 
@@ -150,7 +150,7 @@ def generate_sample(config: SyntheticConfig, split: str, index: int,
     """Generate sample ``index`` of ``split``.
 
     Returns:
-        The sample dict (DESIGN.md §3 keys; ``visibility`` included, ``teacher_feat`` when
+        The sample dict (the keys of ``docs/data_contract.md``; ``visibility`` included, ``teacher_feat`` when
         ``teacher_dim > 0``); with ``extras``, also a dict of internals for previews and tests:
         ``scene``, ``rig``, ``gt_depth`` / ``kind`` ``[3, V, H, W]`` for frames −1, 0, 1 (``kind`` −1 = sky),
         ``lidar_points`` ``[P, 3]`` (ego frame) and ``lidar_class`` ``[P]``.
