@@ -6,7 +6,8 @@ and index a real dataset.
 2. builds and caches the index each split's loader uses;
 3. writes downsampled labels (``downsample=[2,4]``, default: the config's ``label_scale`` when > 1) as
    ``<cache_dir>/labels/<seq>/<frame>_1_<f>.npy`` (uint8, the rule of ``label_rule``);
-4. computes the training split's class voxel counts (the loss weights) into ``<cache_dir>/<dataset>_stats.json``.
+4. computes the training split's class voxel counts (the loss weights) into
+   ``<cache_dir>/<dataset>_class_frequencies.pt``.
 
 ``<dataset>`` is a ``conf/data`` name (``semantickitti``, ``kitti360``, ``occ3d_nuscenes``); ``data.<key>=...``
 sets any key of that data config. The keys and defaults are in ``conf/prepare.yaml`` (``--help`` prints them).
