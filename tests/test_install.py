@@ -19,13 +19,16 @@ def test_a_non_editable_install_trains_from_its_packaged_configs(tmp_path):
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(REPO / name, source / name)
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
     site = Path(sysconfig.get_path("purelib", vars={"base": str(venv), "platbase": str(venv)}))
-    # The heavy dependencies (torch, lightning, ...) come from this environment, after the venv's own
-    # packages; only the package under test is installed, without its editable finder.
-    (site / "zz_test_dependencies.pth").write_text(sysconfig.get_path("purelib") + "\n")
-    pip = [str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation"]
-    subprocess.run([*pip, str(source)], check=True, capture_output=True, timeout=600)
+    # The dependencies (torch, lightning, setuptools to build, ...) come from this environment, after the
+    # venv's own packages; only the package under test is installed there, without an editable finder.
+    packages = [p for p in sys.path if Path(p).name == "site-packages"]  # not the checkout's src/
+    (site / "zz_test_dependencies.pth").write_text("\n".join(packages) + "\n")
+    pip = [sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "install", "--quiet",
+           "--no-deps", "--no-build-isolation"]
+    built = subprocess.run([*pip, str(source)], capture_output=True, text=True, timeout=600)
+    assert built.returncode == 0, built.stderr[-3000:]
     shutil.rmtree(source)  # nothing may be read from the source tree
 
     work = tmp_path / "work"

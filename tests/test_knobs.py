@@ -74,3 +74,14 @@ def test_a_bad_knob_value_is_refused_at_compose_time(exp, override, message):
     with pytest.raises(ConfigError) as raised:
         check_knobs(compose_train(f"exp={exp}", override), "config")
     assert str(raised.value).startswith(f"config: {message}") and "\n" not in str(raised.value)
+
+
+def test_a_stage_built_in_python_checks_its_own_and_its_base_classes_arguments():
+    from occbench.stages.occlusion_mae import OcclusionMAEStage
+    from test_vishall3d_stages import TINY, make_info
+
+    OcclusionMAEStage(make_info(), **TINY)
+    with pytest.raises(ConfigError, match=r"^model\.fuse='sum': expected one of 'concat', 'add'"):
+        OcclusionMAEStage(make_info(), **TINY, fuse="sum")
+    with pytest.raises(ConfigError, match=r"^model\.hard_lifting='ray': expected one of 'depth', 'project'"):
+        OcclusionMAEStage(make_info(), **TINY, hard_lifting="ray")  # a VisFrontierStage argument

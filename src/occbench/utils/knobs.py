@@ -115,8 +115,9 @@ def check_arguments(cls: type, values: Mapping[str, Any], prefix: str) -> None:
 def check_own_arguments(cls: type, frame_locals: Mapping[str, Any], prefix: str = "model") -> None:
     """:func:`check_arguments` for the parameters ``cls.__init__`` itself declares, from its ``locals()``: a
     stage built in Python is checked as a composed config is (each class of a chain checks its own)."""
-    own = inspect.signature(cls.__init__).parameters
-    check_arguments(cls, {k: v for k, v in frame_locals.items() if k in own and k != "self"}, prefix)
+    own = {name for name, p in inspect.signature(cls.__init__).parameters.items()
+           if name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
+    check_arguments(cls, {k: v for k, v in frame_locals.items() if k in own}, prefix)
 
 
 def check_knobs(cfg: DictConfig, source: str) -> None:
