@@ -28,11 +28,12 @@ $(STAMP): pyproject.toml
 train: setup
 	$(BIN)/python -m occbench.train exp=$(EXP) scale=$(SCALE) $(ARGS)
 
+# One pytest worker per core (pytest-xdist): the tests are independent and mostly single-threaded.
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto
 
 test-full: setup
-	$(BIN)/python -m pytest -q -m "slow or not slow"
+	$(BIN)/python -m pytest -q -n auto -m "slow or not slow"
 
 # SEEDS=0,1,2 and TABLES=a,b are comma lists; ARGS are more sweep keys, e.g. ARGS='overrides=["trainer=gpu"]'.
 ablations: setup
