@@ -31,14 +31,14 @@ rows:
       - model.visibility=occlusion_aware
       - model.theta_a=2.5
     paper: {iou: 45.87, miou: 16.65}
-    note: θ_a value reconstructed (the seed lost it)
+    note: θ_a value reconstructed (the copy of the paper this table was transcribed from lost it)
   - name: theta_3_0
     label: occlusion-aware, θ_a = 3.0 m (reconstructed)
     overrides:
       - model.visibility=occlusion_aware
       - model.theta_a=3.0
     paper: {iou: 45.83, miou: 16.92}
-    note: θ_a value reconstructed (the seed lost it)
+    note: θ_a value reconstructed (the copy of the paper this table was transcribed from lost it)
   - name: theta_3_5
     label: occlusion-aware, θ_a = 3.5 m (reconstructed; the public code's value)
     overrides:
@@ -52,4 +52,4 @@ rows:
       - model.visibility=occlusion_aware
       - model.theta_a=4.0
     paper: {iou: 45.94, miou: 16.95}
-    note: θ_a value reconstructed (the seed lost it)
+    note: θ_a value reconstructed (the copy of the paper this table was transcribed from lost it)
