@@ -163,7 +163,7 @@ def test_cli_kernels_write_valid_json_and_skip_absent_peers_with_one_line(tmp_pa
     out, empty = tmp_path / "bench.json", tmp_path / "peers"
     empty.mkdir()
     cli.main(["--only", "renderer,lift_splat", "--scale", "smoke", "--repeats", "1", "--json", str(out),
-              "--peers", str(empty)])
+              "--peers", str(empty), "--no-compiled"])
     data = json.loads(out.read_text())
     assert [(k["name"], k["reference"].split(" ")[0]) for k in data["kernels"]] == [
         ("renderer", "rasterize_dense_reference"), ("renderer", "—"), ("lift_splat", "lift_splat_loop_reference")]

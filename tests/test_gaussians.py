@@ -254,17 +254,24 @@ def test_chunking_does_not_change_values_or_gradients():
             torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-10)
 
 
-def test_gradients_match_brute_force_autograd():
+@pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=pytest.mark.slow)])
+def test_gradients_match_brute_force_autograd(compiled):
+    """Values and gradients of the eager and the ``torch.compile`` tile kernels (slow: inductor compiles the
+    forward and the backward, ~30 s on an idle 2-core machine) against autograd through the brute force."""
     means, quats, scales, opac, colors, view, K, _, _ = random_scene(4, n=6, cams=1)
     means = means * 0.5
     width, height = 10, 8
-    grads = []
-    for fn in (lambda *a: rasterize(*a, backend="torch", tile_size=4), lambda *a: brute_force_render(*a, tile=4)):
+    grads, images = [], []
+    for fn in (lambda *a: rasterize(*a, backend="torch", tile_size=4, compiled=compiled),
+               lambda *a: brute_force_render(*a, tile=4)):
         params = [t.clone().requires_grad_() for t in (means, quats, scales, opac, colors)]
         color, depth, alpha = fn(*params, view, K, width, height)
         weight = torch.linspace(0.5, 1.5, color.numel(), dtype=F64).reshape(color.shape)
         ((color * weight).sum() + 0.2 * depth.sum() + alpha.square().sum()).backward()
         grads.append([p.grad for p in params])
+        images.append([color, depth, alpha])
+    for a, b in zip(*images, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-10)
     for name, a, b in zip(("means", "quats", "scales", "opacities", "colors"), *grads, strict=True):
         assert torch.isfinite(a).all(), name
         assert a.abs().sum() > 0, name

@@ -39,14 +39,14 @@ def efficiency_rows(models: list[dict]) -> list[dict]:
 
 
 def run(names: list[str], scales: list[str], repeats: int, max_rss_gb: float, max_step_s: float,
-        model_timeout_s: float, peers: Path | None, log: Callable[[str], None]) -> dict:
+        model_timeout_s: float, peers: Path | None, log: Callable[[str], None], compiled: bool = True) -> dict:
     results: dict[str, Any] = {"date": datetime.datetime.now().isoformat(timespec="seconds"), "machine": machine(),
                                "repeats": repeats, "scales": scales, "models": [], "kernels": [], "data": [],
                                "notes": []}
     if peers is not None and "vishall3d" in names:
         results["notes"].append(MONOSCENE_SKIP if MONOSCENE.find(peers) else absent_line(MONOSCENE, peers))
     for scale in scales:
-        ctx = Context(scale, repeats, peers, log, results["notes"])
+        ctx = Context(scale, repeats, peers, log, results["notes"], compiled)
         for name in names:
             start = time.perf_counter()
             if name in MODELS:
@@ -100,6 +100,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--model-timeout-s", type=float, default=900.0, help="stop a model's process after this")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads (default 1: stable timings on a shared machine)")
+    parser.add_argument("--no-compiled", dest="compiled", action="store_false",
+                        help="skip the kernels' torch.compile variants (each compiles for tens of seconds)")
     parser.add_argument("--show", metavar="JSON", help="print the tables of an earlier run's JSON; measure nothing")
     parser.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
     parser.add_argument("--worker", help=argparse.SUPPRESS)
@@ -152,7 +154,7 @@ def main(argv: list[str] | None = None) -> dict | None:
         except (OSError, ValueError) as error:
             raise SystemExit(f"{out}: cannot merge into this file ({error}); pass another --json") from None
     results = run(names, scales, args.repeats, args.max_rss_gb, args.max_step_s, args.model_timeout_s, args.peers,
-                  lambda msg: console.log(msg))
+                  lambda msg: console.log(msg), args.compiled)
     results["command"] = command
     print(render(results, args.markdown), end="")
     if previous is not None:

@@ -32,6 +32,7 @@ class Context:
     peers: Path | None = None
     log: Callable[[str], None] = print
     notes: list[str] = field(default_factory=list)  # one line per skipped peer
+    compiled: bool = True  # time the kernels' torch.compile variants too
 
 
 @dataclass(frozen=True)
@@ -114,10 +115,14 @@ def renderer_sizes(cfg, info, scale: str) -> list[tuple[str, int, int, int, int]
             ("features, one camera", 1, stride, feat), ("features", cams, stride, feat)]
 
 
+RENDERER_VARIANTS = {"rasterize(backend='torch')": {}, "rasterize(backend='torch', compiled=True)": {"compiled": True}}
+
+
 @hot_path("renderer", exp="warp_lidar")
 def bench_renderer(path: HotPath, ctx: Context) -> list[dict]:
-    """``rasterize(backend='torch')`` against gsplat's pure-PyTorch pipeline (``--peers``) and, on the smallest
-    input, against ``rasterize_dense_reference`` (every pixel against every Gaussian)."""
+    """``rasterize(backend='torch')``, eager and ``compiled``, against gsplat's pure-PyTorch pipeline
+    (``--peers``) and, on the smallest input, against ``rasterize_dense_reference`` (every pixel against every
+    Gaussian)."""
     from occbench.gaussians import rasterize, rasterize_dense_reference
 
     cfg = config(path, ctx)
@@ -135,39 +140,48 @@ def bench_renderer(path: HotPath, ctx: Context) -> list[dict]:
         K[:, :2] /= stride
         scene = (means, quats, scales, opac, colors, rig.cam_from_ego[:cams].to(means.device), K, w, h)
         size = f"{cams}x{h}x{w}, {n} Gaussians, D={dim} ({label})"
+        timings = {}
+        for variant, kwargs in RENDERER_VARIANTS.items():
+            if kwargs.get("compiled") and not ctx.compiled:
+                continue
+            warmup = 2 if kwargs else 1  # the compiled path compiles on its first calls
 
-        def ours(grad: bool, scene=scene) -> Any:
-            return _render(rasterize, scene, grad, backend="torch")
+            def ours(grad: bool, scene=scene, kwargs=kwargs) -> Any:
+                return _render(rasterize, scene, grad, backend="torch", **kwargs)
 
+            with torch.no_grad():
+                opt = time_kernel(lambda ours=ours: ours(False), ctx.repeats, warmup=warmup)
+            train = time_kernel(lambda ours=ours: ours(True), ctx.repeats, warmup=warmup)
+            timings[variant] = opt, train
+            ctx.log(f"renderer {size}, {variant}: forward {opt['median_s']:.3f} s, "
+                    f"forward+backward {train['median_s']:.3f} s")
         with torch.no_grad():
-            opt = time_kernel(lambda: ours(False), ctx.repeats)
-            out = ours(False)
-        train = time_kernel(lambda: ours(True), ctx.repeats)
-        ctx.log(f"renderer {size}: forward {opt['median_s']:.3f} s, forward+backward {train['median_s']:.3f} s")
+            out = rasterize(*scene, backend="torch")
+        references = []
         if index == 0:
             with torch.no_grad():
                 ref = time_reference(lambda scene=scene: rasterize_dense_reference(*scene), ctx.repeats)
                 diff = max_diff(out, rasterize_dense_reference(*scene))
-            rows.append(row("renderer", ctx.scale, size, "rasterize(backend='torch')",
-                            "rasterize_dense_reference (occbench's naive baseline)", opt, ref, diff,
-                            train_s=train["median_s"], train_peak_mb=train["peak_mb"]))
-        if gsplat is None or (ctx.scale == "paper" and label == "features"):
+            references.append(("rasterize_dense_reference (occbench's naive baseline)", ref, None, diff, {}))
+        if gsplat is not None and not (ctx.scale == "paper" and label == "features"):
+            with torch.no_grad():
+                ref = _gsplat_time(gsplat, scene, False, ctx.repeats)
+                diff = max_diff(out, gsplat(*scene))
+            ref_train = _gsplat_time(gsplat, scene, True, ctx.repeats)
+            references.append((peer_code.GSPLAT.label(checkout, "gsplat's pure-PyTorch pipeline, _torch_impl.py"),
+                               ref, ref_train, diff, {"excluded_s": ref["excluded_s"],
+                                                      "reference_train_excluded_s": ref_train["excluded_s"]}))
+            ctx.log(f"  gsplat: forward {ref['median_s']:.3f} s (+{ref['excluded_s']:.2f} s excluded), "
+                    f"forward+backward {ref_train['median_s']:.3f} s")
+        else:
             if gsplat is not None:
                 ctx.notes.append(f"gsplat at {size}: not run (its per-pair tensors pass the machine's memory)")
-            rows.append(row("renderer", ctx.scale, size, "rasterize(backend='torch')", "—", opt,
-                            {"median_s": math.nan, "peak_mb": math.nan}, math.nan, train_s=train["median_s"],
-                            train_peak_mb=train["peak_mb"]))
-            continue
-        with torch.no_grad():
-            ref = _gsplat_time(gsplat, scene, False, ctx.repeats)
-            diff = max_diff(out, gsplat(*scene))
-        ref_train = _gsplat_time(gsplat, scene, True, ctx.repeats)
-        rows.append(row("renderer", ctx.scale, size, "rasterize(backend='torch')",
-                        peer_code.GSPLAT.label(checkout, "gsplat's pure-PyTorch pipeline, _torch_impl.py"), opt, ref,
-                        diff, **_train_ratio(train, ref_train),
-                        excluded_s=ref["excluded_s"], reference_train_excluded_s=ref_train["excluded_s"]))
-        ctx.log(f"  gsplat: forward {ref['median_s']:.3f} s (+{ref['excluded_s']:.2f} s excluded), "
-                f"forward+backward {ref_train['median_s']:.3f} s")
+            references.append(("—", {"median_s": math.nan, "peak_mb": math.nan}, None, math.nan, {}))
+        for reference, ref, ref_train, diff, extra in references:
+            for variant, (opt, train) in timings.items():
+                trained = _train_ratio(train, ref_train) if ref_train is not None else {
+                    "train_s": train["median_s"], "train_peak_mb": train["peak_mb"]}
+                rows.append(row("renderer", ctx.scale, size, variant, reference, opt, ref, diff, **trained, **extra))
     return rows
 
 
@@ -220,6 +234,7 @@ def bench_voxelizer(path: HotPath, ctx: Context) -> list[dict]:
     if grid.shape[1] % VOXELIZE_BLOCK == 0:  # out= needs whole slabs along y
         variants.update({"voxelize(box_rule='gausstr', out=...)": {"out": out},
                          "voxelize(box_rule='gausstr', compiled=True, out=...)": {"compiled": True, "out": out}})
+    variants = {label: kwargs for label, kwargs in variants.items() if ctx.compiled or not kwargs.get("compiled")}
     with torch.no_grad():
         ours = voxelize(means, covs, opac, feats, grid, box_rule="gausstr")
         timings = {}
@@ -229,8 +244,10 @@ def bench_voxelizer(path: HotPath, ctx: Context) -> list[dict]:
                 ctx.repeats, warmup=2 if kwargs.get("compiled") else 1)
             ctx.log(f"voxelizer {label}: {timings[label]['median_s']:.4f} s")
     train = {}
-    for label, kwargs in (("voxelize(box_rule='gausstr')", {}),
-                          ("voxelize(box_rule='gausstr', compiled=True)", {"compiled": True})):
+    for label in ("voxelize(box_rule='gausstr')", "voxelize(box_rule='gausstr', compiled=True)"):
+        if label not in variants:
+            continue
+        kwargs = variants[label]
         train[label] = time_kernel(lambda kwargs=kwargs: _voxelize_backward(voxelize, means, covs, opac, feats,
                                                                            grid, **kwargs), ctx.repeats)
     references = []

@@ -35,6 +35,7 @@ The α clamp 0.99 and the transmittance threshold 1e-4 are gsplat's ``MAX_ALPHA`
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 from typing import Literal
 
@@ -195,6 +196,14 @@ def composite(alpha: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
     return torch.bmm(weights, feats)
 
 
+def _mask(compare, x: torch.Tensor, threshold: float) -> torch.Tensor:
+    """``compare(x, threshold)`` as a float 0/1 tensor: on CPU, ``where`` and products with bool tensors
+    took 5–15× the time of the same op with a float mask (measured on ``[16, 256, 64]`` chunks)."""
+    if torch.compiler.is_compiling():  # inductor fuses the comparison into its loop; out= would break the graph
+        return compare(x, threshold).to(x.dtype)
+    return compare(x, threshold, out=torch.empty_like(x))
+
+
 def _tile_weights(m: torch.Tensor, con: torch.Tensor, opac: torch.Tensor, px: torch.Tensor, py: torch.Tensor):
     """Compositing weights of ``B`` tiles: ``w`` ``[B, P, K]`` and what the backward pass reuses.
 
@@ -209,18 +218,57 @@ def _tile_weights(m: torch.Tensor, con: torch.Tensor, opac: torch.Tensor, px: to
     # x86 computes ~30× slower (most pairs of a tile lie far out in a Gaussian's tail).
     e = neg_sigma.clamp_min(SIGMA_FLOOR).exp_()
     raw = e * opac[:, None, None, :]
-    valid = (neg_sigma <= 0) & (raw >= ALPHA_MIN)
-    alpha = torch.where(valid, raw.clamp_max(ALPHA_MAX), 0.0).flatten(1, 2)
-    one_minus = 1 - alpha
+    valid = _mask(torch.le, neg_sigma, 0.0).mul_(_mask(torch.ge, raw, ALPHA_MIN))
+    alpha = raw.clamp_max(ALPHA_MAX).mul_(valid).flatten(1, 2)
+    # One cumulative product over [1, 1 − α₁, …, 1 − α_K] gives the transmittance before (T[:-1]) and after
+    # (T[1:]) each Gaussian.
+    factors = torch.nn.functional.pad(1.0 - alpha, (1, 0), value=1.0)
+    one_minus = factors[..., 1:]
     # Behind ~20 opaque Gaussians T underflows to denormals, which x86 computes ~30× slower in every later op;
     # T <= 1e-4 already ends the compositing, so raising T to T_FLOOR changes no weight and no gradient.
-    t_after = torch.cumprod(one_minus, dim=-1).clamp_min_(T_FLOOR)
-    t_before = torch.cat([torch.ones_like(t_after[..., :1]), t_after[..., :-1]], dim=-1)
+    transmittance = torch.cumprod(factors, dim=-1).clamp_min_(T_FLOOR)
+    t_before, t_after = transmittance[..., :-1], transmittance[..., 1:]
     # The transmittance after each Gaussian never increases along K, so "every earlier Gaussian was
     # composited and this one keeps T above the threshold" is simply T_after > threshold (a prefix).
-    composited = t_after > TRANSMITTANCE_MIN
-    w = torch.where(composited, alpha * t_before, 0.0)
-    return w, (dx, dy, neg_sigma, e, raw, valid, one_minus, t_before, composited)
+    composited = _mask(torch.gt, t_after, TRANSMITTANCE_MIN)
+    w = (alpha * t_before).mul_(composited)
+    return w, (dx, dy, e, raw, valid, one_minus, t_before, composited)
+
+
+def _tile_composite(m, con, opac, feats, px, py) -> torch.Tensor:
+    w, _ = _tile_weights(m, con, opac, px, py)
+    return torch.bmm(w, feats)
+
+
+def _tile_composite_backward(m, con, opac, feats, px, py, grad):
+    """Gradients of :func:`_tile_composite` with respect to ``m, con, opac, feats`` from ``grad`` ``[B, P, F]``."""
+    w, (dx, dy, e, raw, valid, one_minus, t_before, composited) = _tile_weights(m, con, opac, px, py)
+    d_feats = torch.bmm(w.transpose(1, 2), grad)
+    gf = torch.bmm(grad, feats.transpose(1, 2))  # [B, P, K]: dL/dw
+    # w_k = α_k Π_{j<k}(1 − α_j): dL/dα_k = T_k·gf_k − Σ_{i>k} w_i·gf_i / (1 − α_k) over composited i.
+    s = w.mul_(gf)
+    after = torch.cumsum(s, dim=-1).neg_().add_(s.sum(-1, keepdim=True))
+    d_alpha = gf.mul_(t_before).mul_(composited).sub_(after.div_(one_minus))
+    b_, ty, tx, k = raw.shape
+    # α = min(o·e, 0.99) where valid: no gradient through the clamp or the skipped pairs. A valid pair has
+    # −σ ≥ ln(1/255) > SIGMA_FLOOR, so the floor before exp needs no mask of its own.
+    d_raw = d_alpha.view(b_, ty, tx, k).mul_(valid).mul_(_mask(torch.le, raw, ALPHA_MAX))
+    d_opac = (d_raw * e).sum((1, 2))
+    d_ns = d_raw.mul_(raw)  # [B, t(y), t(x), K]: dL/d(−σ)
+    per_x, per_y = d_ns.sum(1), d_ns.sum(2)  # [B, t(x), K], [B, t(y), K]
+    cross = ((d_ns * dx[:, None]).sum(2) * dy).sum(1)  # Σ dL/d(−σ)·dx·dy
+    sx, sy = (per_x * dx).sum(1), (per_y * dy).sum(1)
+    a, b, c = con.unbind(-1)
+    d_con = torch.stack([-0.5 * (per_x * dx * dx).sum(1), -cross, -0.5 * (per_y * dy * dy).sum(1)], dim=-1)
+    d_m = torch.stack([-a * sx - b * sy, -c * sy - b * sx], dim=-1)
+    return d_m, d_con, d_opac, d_feats
+
+
+@functools.cache
+def _compiled_tile_kernels():
+    # Inductor fuses each pass's elementwise chain into vectorised loops (C++ on CPU, Triton on CUDA); dynamic
+    # shapes: every chunk has its own B and K.
+    return torch.compile(_tile_composite, dynamic=True), torch.compile(_tile_composite_backward, dynamic=True)
 
 
 class _TileComposite(torch.autograd.Function):
@@ -229,48 +277,32 @@ class _TileComposite(torch.autograd.Function):
     needs about half the passes over them that autograd's graph of the same ops takes."""
 
     @staticmethod
-    def forward(ctx, m, con, opac, feats, px, py):
-        w, _ = _tile_weights(m, con, opac, px, py)
+    def forward(ctx, m, con, opac, feats, px, py, compiled):
+        ctx.compiled = compiled
         ctx.save_for_backward(m, con, opac, feats, px, py)
-        return torch.bmm(w, feats)
+        forward = _compiled_tile_kernels()[0] if compiled else _tile_composite
+        return forward(m, con, opac, feats, px, py)
 
     @staticmethod
     def backward(ctx, grad):
-        m, con, opac, feats, px, py = ctx.saved_tensors
-        w, (dx, dy, neg_sigma, e, raw, valid, one_minus, t_before, composited) = _tile_weights(m, con, opac, px, py)
-        d_feats = torch.bmm(w.transpose(1, 2), grad)
-        gf = torch.bmm(grad, feats.transpose(1, 2))  # [B, P, K]: dL/dw
-        # w_k = α_k Π_{j<k}(1 − α_j): dL/dα_k = T_k·gf_k − Σ_{i>k} w_i·gf_i / (1 − α_k) over composited i.
-        s = w * gf
-        after = s.sum(-1, keepdim=True) - torch.cumsum(s, dim=-1)
-        d_alpha = torch.where(composited, t_before * gf, 0.0) - after / one_minus
-        b_, ty, tx, k = neg_sigma.shape
-        d_raw = torch.where(valid & (raw <= ALPHA_MAX), d_alpha.view(b_, ty, tx, k), 0.0)
-        d_opac = (d_raw * e).sum((1, 2))
-        d_ns = torch.where(neg_sigma >= SIGMA_FLOOR, d_raw * raw, 0.0)  # [B, t(y), t(x), K]
-        per_x, per_y = d_ns.sum(1), d_ns.sum(2)  # [B, t(x), K], [B, t(y), K]
-        cross = ((d_ns * dx[:, None]).sum(2) * dy).sum(1)  # Σ dL/d(−σ)·dx·dy
-        sx, sy = (per_x * dx).sum(1), (per_y * dy).sum(1)
-        a, b, c = con.unbind(-1)
-        d_con = torch.stack([-0.5 * (per_x * dx * dx).sum(1), -cross, -0.5 * (per_y * dy * dy).sum(1)], dim=-1)
-        d_m = torch.stack([-a * sx - b * sy, -c * sy - b * sx], dim=-1)
-        return d_m, d_con, d_opac, d_feats, None, None
+        backward = _compiled_tile_kernels()[1] if ctx.compiled else _tile_composite_backward
+        return *backward(*ctx.saved_tensors, grad.contiguous()), None, None, None
 
 
 def _render_tiles(gid: torch.Tensor, slot_valid: torch.Tensor, px: torch.Tensor, py: torch.Tensor,
                   means2d: torch.Tensor, conics: torch.Tensor, opacities: torch.Tensor,
-                  feats: torch.Tensor) -> torch.Tensor:
+                  feats: torch.Tensor, compiled: bool = False) -> torch.Tensor:
     """Dense evaluation of ``B`` tiles with depth-sorted Gaussian ids ``gid [B, K]`` → ``[B, t², F]``.
 
     ``slot_valid [B, K]`` marks real (non-padding) slots; ``px``/``py`` ``[B, t]`` are the tiles' pixel-centre
     columns/rows; ``means2d``, ``conics``, ``opacities``, ``feats`` are indexed by ``gid``.
     """
     opac = torch.where(slot_valid, opacities[gid], 0.0)  # padding slots get α = 0
-    return _TileComposite.apply(means2d[gid], conics[gid], opac, feats[gid], px, py)
+    return _TileComposite.apply(means2d[gid], conics[gid], opac, feats[gid], px, py, compiled)
 
 
 def _rasterize_torch(means, quats, scales, opacities, colors, viewmats, Ks, width, height, near_plane,
-                     far_plane, eps2d, tile_size, max_pairs_per_chunk, radius_rule):
+                     far_plane, eps2d, tile_size, max_pairs_per_chunk, radius_rule, compiled):
     cams, n = viewmats.shape[0], means.shape[0]
     means2d, conics, depths, radii = project_gaussians(means, covariance(scales, quats), viewmats, Ks, width,
                                                        height, near_plane, far_plane, eps2d, opacities.detach(),
@@ -326,7 +358,8 @@ def _rasterize_torch(means, quats, scales, opacities, colors, viewmats, Ks, widt
                 within = tiles % n_tiles
                 px = ((within % tiles_x) * tile_size).to(dtype)[:, None] + offset[None]
                 py = ((within // tiles_x) * tile_size).to(dtype)[:, None] + offset[None]
-            pieces.append((tiles, _render_tiles(gid, slot_valid, px, py, means2d_f, conics_f, opac, feats)))
+            pieces.append((tiles, _render_tiles(gid, slot_valid, px, py, means2d_f, conics_f, opac, feats,
+                                                compiled)))
         out = out.index_copy(0, torch.cat([t for t, _ in pieces]), torch.cat([p for _, p in pieces]))
     image = out.reshape(cams, tiles_y, tiles_x, tile_size, tile_size, dim + 2).permute(0, 1, 3, 2, 4, 5)
     image = image.reshape(cams, tiles_y * tile_size, tiles_x * tile_size, dim + 2)[:, :height, :width]
@@ -347,7 +380,8 @@ def rasterize(means: torch.Tensor, quats: torch.Tensor, scales: torch.Tensor, op
               colors: torch.Tensor, viewmats: torch.Tensor, Ks: torch.Tensor, width: int, height: int,
               near_plane: float = 0.01, far_plane: float = 1e10, eps2d: float = 0.3,
               backend: Backend = "auto", tile_size: int = 16, max_pairs_per_chunk: int = 1 << 18,
-              radius_rule: RadiusRule = "per_axis") -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+              radius_rule: RadiusRule = "per_axis", compiled: bool = False,
+              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Render 3-D Gaussians into ``C`` pinhole cameras (``gsplat.rasterization`` with ``RGB+D``).
 
     See the module docstring for the exact conventions, which both backends share.
@@ -379,6 +413,9 @@ def rasterize(means: torch.Tensor, quats: torch.Tensor, scales: torch.Tensor, op
         max_pairs_per_chunk: torch backend memory knob (pixel–Gaussian pairs per dense chunk).
         radius_rule: ``per_axis`` (gsplat's current CUDA kernel, which the gsplat backend always runs) or
             ``max_eigen`` (torch backend only), see the module docstring.
+        compiled: torch backend: evaluate the tiles (forward and backward) with ``torch.compile`` (the first
+            calls compile for tens of seconds; a C++ compiler is needed on CPU); the eager path computes the
+            same values.
 
     Returns:
         ``colors`` ``[C, H, W, D]``, accumulated depth ``[C, H, W]`` (``Σ w·z``) and ``alphas`` ``[C, H, W]``.
@@ -401,7 +438,7 @@ def rasterize(means: torch.Tensor, quats: torch.Tensor, scales: torch.Tensor, op
         return _rasterize_gsplat(means, quats, scales, opacities, colors, viewmats, Ks, width, height,
                                  near_plane, far_plane, eps2d, tile_size)
     return _rasterize_torch(means, quats, scales, opacities, colors, viewmats, Ks, width, height, near_plane,
-                            far_plane, eps2d, tile_size, max_pairs_per_chunk, radius_rule)
+                            far_plane, eps2d, tile_size, max_pairs_per_chunk, radius_rule, compiled)
 
 
 def rasterize_dense_reference(means: torch.Tensor, quats: torch.Tensor, scales: torch.Tensor,
