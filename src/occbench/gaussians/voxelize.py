@@ -107,7 +107,7 @@ def _render_slabs(gid: torch.Tensor, slot_valid: torch.Tensor, cx: torch.Tensor,
     row = torch.where(row_out, row - _MASKED, row)
     col = torch.where(col_out, col - _MASKED, col)
     arg = (row[..., :, None] + col[..., None, :]).addcmul_(cross[..., :, None], dz[..., None, :])
-    w = arg.clamp_min(_FLOOR).exp_().view(b, k, -1)
+    w = arg.clamp_min_(_FLOOR).exp_().view(b, k, -1)
     # Padding slots repeat a real Gaussian: zeroing their row keeps them out of the floor's e^FLOOR too.
     listed = weighted.index_select(0, flat).view(b, k, -1) * slot_valid[..., None]
     acc = torch.bmm(w.transpose(1, 2), listed)
