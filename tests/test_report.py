@@ -238,13 +238,16 @@ def test_bench_and_quoted_tables_keep_working(tmp_path):
     results.mkdir()
     (results / "bench.json").write_text(json.dumps({"efficiency": [
         {"name": "model", "scale": "smoke", "label": "our model", "memory_kind": "rss peak", "params_m": 4.5,
-         "seconds": 0.08}]}))
+         "seconds": 0.08},
+        {"name": "model", "scale": "paper", "label": "our model", "memory_kind": "rss peak", "params_m": 9.0,
+         "seconds": 2.0}]}))
     out = tmp_path / "reports"
     report("smoke", results, out, "all", tables)
     speed = read_csv(out, "speed")
     assert speed.loc[("ours_model_smoke", "params_m")]["mean"] == pytest.approx(4.5)
     assert speed.loc[("peer", "seconds")]["paper"] == 0.5 and speed.loc[("peer", "seconds")]["n"] == 0
     assert "| ours_model_smoke |" in (out / "speed.md").read_text()
+    assert "ours: random batches data at scale=paper, smoke." in (out / "speed.md").read_text()
     assert "| other | another method | 40.00 |" in " ".join((out / "quoted.md").read_text().split())
     index = (out / "index.md").read_text()
-    assert "| [speed](speed.md) | tests | — | 1/1 | 0 | 0 | 0 | 0 |" in index
+    assert "| [speed](speed.md) | tests | — | 2/2 | 0 | 0 | 0 | 0 |" in index

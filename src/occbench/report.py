@@ -392,7 +392,9 @@ def tidy_frame(table: Table, results: dict[str, RowResult],
 
 def provenance(table: Table, results: dict[str, RowResult], scale: str) -> str:
     data = sorted({r.data for r in results.values() if r.data})
-    ours = f"ours: {', '.join(data)} data at scale={scale}" if data else "ours: no results yet"
+    # A bench table holds rows of several scales; a training table's rows are all of the report's scale.
+    scales = sorted({r.scale for r in results.values() if r.scale}) or [scale]
+    ours = f"ours: {', '.join(data)} data at scale={', '.join(scales)}" if data else "ours: no results yet"
     return f"Source: {table.source}. Paper: {table.paper_data}. {ours}."
 
 
