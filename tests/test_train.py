@@ -73,6 +73,26 @@ def test_evaluate_reproduces_the_test_metrics_of_the_best_checkpoint(tiny_run, t
     evaluated = json.loads(written.read_text())
     assert evaluated["metrics"]["test/miou"] == pytest.approx(metrics["test"]["test/miou"])
     assert evaluated["run"] == str(out) and evaluated["run_config_hash"] == metrics["config_hash"]
+    assert evaluated["data"]["num_val"] == 8  # the run's own data config
+
+
+def test_evaluate_overrides_single_keys_of_the_runs_data_config(tiny_run, tmp_path):
+    out, _ = tiny_run
+    ckpt = out / json.loads((out / "metrics.json").read_text())["best"]["checkpoint"]
+    scores = {}
+    for n in (2, 8):
+        proc = run("occbench.evaluate", f"ckpt={ckpt}", "split=test", f"+data_overrides.num_val={n}",
+                   f"hydra.run.dir={tmp_path / str(n)}", cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        evaluated = json.loads((tmp_path / str(n) / "metrics.json").read_text())
+        assert evaluated["data"]["num_val"] == n and evaluated["data"]["batch_size"] == 4  # the rest is the run's
+        scores[n] = evaluated["metrics"]["test/miou"]
+    assert scores[2] != scores[8]  # two of the eight test samples score differently from all eight
+    proc = run("occbench.evaluate", f"ckpt={ckpt}", "+data_overrides.num_vall=2", f"hydra.run.dir={tmp_path}",
+               cwd=tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines()[-1].startswith(
+        "occbench: error: the data config to evaluate on: data.num_vall: not a setting of TinyDataModule")
 
 
 def test_evaluate_names_a_missing_checkpoint(tmp_path):

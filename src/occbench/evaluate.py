@@ -1,7 +1,10 @@
-"""``python -m occbench.evaluate ckpt=PATH [split=val|test] [data=...]``: evaluate a checkpoint.
+"""``python -m occbench.evaluate ckpt=PATH [split=val|test] [data=...] [+data_overrides.KEY=VALUE]``: evaluate
+a checkpoint.
 
 The run's resolved ``config.yaml`` (written by ``occbench.train`` beside ``checkpoints/``) says which
-datamodule and stage produced the checkpoint; a ``data=...`` choice here replaces its dataset.
+datamodule and stage produced the checkpoint; a ``data=...`` choice here replaces its dataset, and
+``data_overrides`` changes single keys of whichever data config is used (e.g. ``+data_overrides.num_test=64``:
+the same synthetic benchmark with 64 test samples).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from occbench.train import CONFIG_DIR, report_errors, scalars
 from occbench.utils import atomic_write_json, config_hash
 from occbench.utils.checkpoint import load_lightning_checkpoint
 from occbench.utils.config import check_targets
+from occbench.utils.knobs import check_knobs
 
 log = logging.getLogger("occbench.evaluate")
 
@@ -47,10 +51,12 @@ def open_run(cfg: DictConfig) -> tuple[Path, DictConfig, DictConfig]:
     load_lightning_checkpoint(ckpt, "ckpt", "a checkpoint written by occbench.train")
     run = run_config(ckpt)
     check_targets(run, str(ckpt.parent.parent / "config.yaml"))
-    if cfg.get("data") is not None:
-        check_targets({"data": cfg.data}, "data")
-        return ckpt, run, cfg.data
-    return ckpt, run, run.data
+    data = cfg.data if cfg.get("data") is not None else run.data
+    if cfg.get("data_overrides"):
+        data = OmegaConf.merge(data, cfg.data_overrides)
+    check_targets({"data": data}, "data")
+    check_knobs(OmegaConf.create({"data": data}), "the data config to evaluate on")
+    return ckpt, run, data
 
 
 def restore_stage(run: DictConfig, ckpt: Path, info) -> L.LightningModule:
@@ -72,6 +78,7 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict:
         trainer.test(model, datamodule=datamodule)
     result = {"checkpoint": str(ckpt.resolve()), "run": str(ckpt.resolve().parent.parent),
               "run_config_hash": config_hash(run), "split": cfg.split, "exp_name": run.exp_name,
+              "data": OmegaConf.to_container(data_cfg, resolve=True),
               "metrics": scalars(trainer.callback_metrics, cfg.split)}
     atomic_write_json(Path(output_dir) / "metrics.json", result)
     return result

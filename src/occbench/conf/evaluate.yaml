@@ -10,6 +10,7 @@ defaults:
 
 ckpt: ???
 split: test
+data_overrides: {}          # keys merged into the data config used, e.g. +data_overrides.num_test=64
 exp_name: evaluate
 
 hydra:
