@@ -57,6 +57,16 @@ def config(path: HotPath, ctx: Context, overrides: list[str] | None = None):
     return compose(path.exp, ctx.scale, [*data_overrides(), *(overrides or [])])
 
 
+def enabled(variants: dict[str, dict], ctx: Context) -> dict[str, dict]:
+    """The variants (label → keyword arguments) to time: those with ``compiled=True`` only if ``ctx.compiled``."""
+    return {label: kwargs for label, kwargs in variants.items() if ctx.compiled or not kwargs.get("compiled")}
+
+
+def warmup(kwargs: dict) -> int:
+    """Untimed calls before timing: a ``compiled`` variant compiles on its first calls."""
+    return 2 if kwargs.get("compiled") else 1
+
+
 def max_diff(a, b) -> float:
     pairs = zip(a, b, strict=True) if isinstance(a, tuple | list) else [(a, b)]
     return max(float((x.float() - y.float()).abs().max()) for x, y in pairs)
@@ -141,17 +151,13 @@ def bench_renderer(path: HotPath, ctx: Context) -> list[dict]:
         scene = (means, quats, scales, opac, colors, rig.cam_from_ego[:cams].to(means.device), K, w, h)
         size = f"{cams}x{h}x{w}, {n} Gaussians, D={dim} ({label})"
         timings = {}
-        for variant, kwargs in RENDERER_VARIANTS.items():
-            if kwargs.get("compiled") and not ctx.compiled:
-                continue
-            warmup = 2 if kwargs else 1  # the compiled path compiles on its first calls
-
+        for variant, kwargs in enabled(RENDERER_VARIANTS, ctx).items():
             def ours(grad: bool, scene=scene, kwargs=kwargs) -> Any:
                 return _render(rasterize, scene, grad, backend="torch", **kwargs)
 
             with torch.no_grad():
-                opt = time_kernel(lambda ours=ours: ours(False), ctx.repeats, warmup=warmup)
-            train = time_kernel(lambda ours=ours: ours(True), ctx.repeats, warmup=warmup)
+                opt = time_kernel(lambda ours=ours: ours(False), ctx.repeats, warmup=warmup(kwargs))
+            train = time_kernel(lambda ours=ours: ours(True), ctx.repeats, warmup=warmup(kwargs))
             timings[variant] = opt, train
             ctx.log(f"renderer {size}, {variant}: forward {opt['median_s']:.3f} s, "
                     f"forward+backward {train['median_s']:.3f} s")
@@ -234,20 +240,19 @@ def bench_voxelizer(path: HotPath, ctx: Context) -> list[dict]:
     if grid.shape[1] % VOXELIZE_BLOCK == 0:  # out= needs whole slabs along y
         variants.update({"voxelize(box_rule='gausstr', out=...)": {"out": out},
                          "voxelize(box_rule='gausstr', compiled=True, out=...)": {"compiled": True, "out": out}})
-    variants = {label: kwargs for label, kwargs in variants.items() if ctx.compiled or not kwargs.get("compiled")}
+    variants = enabled(variants, ctx)
     with torch.no_grad():
         ours = voxelize(means, covs, opac, feats, grid, box_rule="gausstr")
         timings = {}
         for label, kwargs in variants.items():
             timings[label] = time_kernel(
                 lambda kwargs=kwargs: voxelize(means, covs, opac, feats, grid, box_rule="gausstr", **kwargs),
-                ctx.repeats, warmup=2 if kwargs.get("compiled") else 1)
+                ctx.repeats, warmup=warmup(kwargs))
             ctx.log(f"voxelizer {label}: {timings[label]['median_s']:.4f} s")
     train = {}
-    for label in ("voxelize(box_rule='gausstr')", "voxelize(box_rule='gausstr', compiled=True)"):
-        if label not in variants:
+    for label, kwargs in variants.items():
+        if "out" in kwargs:  # out= cannot be used while autograd records
             continue
-        kwargs = variants[label]
         train[label] = time_kernel(lambda kwargs=kwargs: _voxelize_backward(voxelize, means, covs, opac, feats,
                                                                            grid, **kwargs), ctx.repeats)
     references = []
